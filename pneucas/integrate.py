@@ -1,0 +1,54 @@
+"""Fixed-step explicit Runge-Kutta 4 as CasADi Functions, one step and a whole horizon.
+
+The thesis integrates with classical RK4 at a fixed step of 1 ms (§6.1).  :func:`rk4_step` turns
+a right-hand side ``rhs(x, t, w)`` into ``step(x, t, w) -> x_next``; ``w`` (parameters, a held
+control) is constant over the step while ``t`` advances through the stage times, so an open-loop
+input ``u(t)`` is evaluated at ``t, t + h/2, t + h``.  :func:`horizon` chains ``n`` steps with
+``mapaccum`` into one Function returning every state.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+__all__ = ["rk4_step", "horizon"]
+
+
+def rk4_step(rhs: ca.Function, h: float, substeps: int = 1, name: str = "rk4_step") -> ca.Function:
+    """One step of length ``h`` (s) of classical RK4, split into ``substeps`` equal RK4 steps.
+
+    Parameters
+    ----------
+    rhs : Function ``(x, t, w) -> xdot`` (any SX-able Function).
+    h : step length in s.
+    substeps : number of RK4 sub-steps per step (1 = plain RK4 at ``h``).
+
+    Returns
+    -------
+    Function ``(x, t, w) -> x_next`` with the same input names as ``rhs``.
+    """
+    if not (isinstance(substeps, int) and substeps >= 1):
+        raise ValueError(f"substeps: expected a positive integer, got {substeps!r}")
+    if not h > 0:
+        raise ValueError(f"h: expected a positive step length in s, got {h!r}")
+    x = ca.SX.sym("x", rhs.size1_in(0))
+    t = ca.SX.sym("t")
+    w = ca.SX.sym("w", rhs.size1_in(2))
+    dt = h / substeps
+    xk = x
+    for i in range(substeps):
+        tk = t + i * dt
+        k1 = rhs(xk, tk, w)
+        k2 = rhs(xk + dt / 2 * k1, tk + dt / 2, w)
+        k3 = rhs(xk + dt / 2 * k2, tk + dt / 2, w)
+        k4 = rhs(xk + dt * k3, tk + dt, w)
+        xk = xk + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function(name, [x, t, w], [xk], [rhs.name_in(i) for i in range(3)], ["x_next"])
+
+
+def horizon(step: ca.Function, n: int) -> ca.Function:
+    """``n`` chained steps: ``(x0, t_grid (1 x n), w) -> X (nx x n)``, the states after each step.
+
+    ``w`` is broadcast to every step; ``t_grid[k]`` is the start time of step ``k``.
+    """
+    return step.mapaccum("horizon", n)

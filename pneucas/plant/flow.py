@@ -1,0 +1,57 @@
+"""Mass flow through the valve orifice: isentropic nozzle with flow switching and reversal.
+
+The printed (2.6) swaps ``P_u/P_d`` inside the subsonic branch and prints ``r+1`` for ``r-1``;
+SPEC §1 replaces it with the standard isentropic nozzle used here.  Both branches are one
+expression: the subsonic formula evaluated at ``q = clip(P_d/P_u, P_cr, 1)`` equals the choked
+value for every ``P_d/P_u <= P_cr`` (the subsonic curve peaks at ``P_cr`` with exactly the choked
+value), so no branch is evaluated in vain and the flow is C^1 across ``P_cr``.
+
+The switching rule (2.3) only selects which two pressures face each other; the nozzle is then
+evaluated once per chamber.  If the downstream pressure exceeds the upstream one the flow
+reverses, ``psi(P_u, P_d) = -psi(P_d, P_u)`` (SPEC §1), so the map is odd in the pressure
+pair and zero at equal pressures.  Pressures are floored at 0 and the ratio clipped to
+``[P_cr, 1]``, so no argument of a power is ever negative: no NaN anywhere in state space.
+
+References
+----------
+Thesis (2.3)-(2.7) and (5.3)-(5.5); SPEC §1 "Normalized flow".
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+__all__ = ["critical_ratio", "nozzle_flux", "chamber_mass_flow"]
+
+
+def critical_ratio(r):
+    """Critical pressure ratio ``P_cr = (2/(r+1))^(r/(r-1))`` ((2.5) with its parentheses), -."""
+    return (2.0 / (r + 1.0)) ** (r / (r - 1.0))
+
+
+def nozzle_flux(P_a, P_b, C_d, T, R, r):
+    """Normalized mass flow ``psi`` from side ``a`` to side ``b``, kg/(m^2 s).
+
+    Positive when ``P_a > P_b``; ``psi(P_a, P_b) = -psi(P_b, P_a)``.
+    Choked for ``P_d/P_u <= P_cr``: ``C_d P_u/sqrt(T) sqrt(r/R (2/(r+1))^((r+1)/(r-1)))``;
+    subsonic: ``C_d P_u/sqrt(T) sqrt(2r/(R(r-1)) (q^(2/r) - q^((r+1)/r)))``, ``q = P_d/P_u``.
+    """
+    P_u = ca.fmax(ca.fmax(P_a, P_b), 0.0)
+    P_d = ca.fmax(ca.fmin(P_a, P_b), 0.0)
+    P_cr = critical_ratio(r)
+    q = ca.fmin(ca.fmax(P_d / ca.fmax(P_u, 1e-300), P_cr), 1.0)
+    q_2r = q ** (2.0 / r)
+    flux = C_d * P_u / ca.sqrt(T) * ca.sqrt(2.0 * r / (R * (r - 1.0)) * ca.fmax(q_2r - q_2r * q ** ((r - 1.0) / r), 0.0))
+    return ca.sign(P_a - P_b) * flux
+
+
+def chamber_mass_flow(A_v, P_i, P_s, P_atm, C_d, T, R, r):
+    """Mass flow into a chamber, ``m_i' = A_v psi_i`` (2.7), kg/s.
+
+    ``A_v`` is the orifice area *as seen by this chamber*: ``A_v`` for chamber 1 and ``-A_v``
+    for chamber 2 (2.3).  ``A_v >= 0`` charges from ``P_s``; ``A_v < 0`` exhausts to ``P_atm``.
+    """
+    charging = A_v >= 0
+    P_from = ca.if_else(charging, P_s, P_i)
+    P_to = ca.if_else(charging, P_i, P_atm)
+    return A_v * nozzle_flux(P_from, P_to, C_d, T, R, r)
