@@ -1,0 +1,131 @@
+"""Command-line interface (SPEC §4).
+
+Library code raises; only this module turns errors into one line on stderr and an exit status:
+2 for bad input (unknown names, bad values, unreadable files), 1 when a run itself fails (for
+example an integration that leaves the physical domain).  Outputs are validated before any work
+and written atomically, so a failed command leaves no output file behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .params import ParameterError, Params, load
+from .result import SimulationError
+
+__all__ = ["main"]
+
+
+class UsageError(Exception):
+    """Bad command-line input: reported in one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2, no usage dump
+        raise UsageError(message)
+
+
+def _output_path(value: str, what: str) -> Path:
+    path = Path(value)
+    if path.is_dir():
+        raise UsageError(f"{what}: {value!r} is a directory, expected a file path")
+    if not path.parent.exists():
+        raise UsageError(f"{what}: folder {str(path.parent)!r} does not exist")
+    return path
+
+
+def _load_params(path: str | None) -> Params:
+    return Params.canonical() if path is None else load(path)
+
+
+def _cmd_simulate(args) -> None:
+    from .plotting import plot_open_loop, save_figure
+    from .simulate import simulate_open_loop
+
+    out = _output_path(args.out, "--out")
+    plot = _output_path(args.plot, "--plot") if args.plot else None
+    params = _load_params(args.params)
+    res = simulate_open_loop(args.input, params, args.friction, args.duration, args.dt, args.substeps)
+    res.to_csv(out)
+    if plot is not None:
+        save_figure(plot_open_loop(res), plot)
+    print(f"wrote {out} ({res.t.size} rows)" + (f" and {plot}" if plot else ""))
+
+
+def _cmd_reproduce(args) -> None:
+    from .reproduce import reproduce
+
+    reproduce(Path(args.out), progress=lambda line: print(line, flush=True))
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (value > 0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a positive finite number, got {text!r}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def _parser() -> argparse.ArgumentParser:
+    from .inputs import INPUTS
+    from .plant import FRICTION_MODELS
+
+    parser = _Parser(prog="pneucas", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    sim = sub.add_parser("simulate", help="simulate one run and write it as CSV")
+    sim.add_argument("--params", help="parameter TOML file (default: canonical)")
+    sim.add_argument("--input", choices=sorted(INPUTS), required=True, help="open-loop input (6.1)/(6.2)")
+    sim.add_argument("--friction", choices=sorted(FRICTION_MODELS), default="lugre")
+    sim.add_argument("--duration", type=_positive_float, default=20.0, help="s (default 20)")
+    sim.add_argument("--dt", type=_positive_float, default=1e-3, help="RK4 step, s (default 1e-3)")
+    sim.add_argument("--substeps", type=_positive_int, default=1, help="RK4 sub-steps per dt (default 1)")
+    sim.add_argument("--out", required=True, help="CSV file to write")
+    sim.add_argument("--plot", help="PNG file for a thesis-style figure")
+    sim.set_defaults(run=_cmd_simulate)
+
+    rep = sub.add_parser("reproduce", help="reproduce the thesis's simulations: figures and summary")
+    rep.add_argument("--out", required=True, help="output folder (created if missing)")
+    rep.set_defaults(run=_cmd_reproduce)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``pneucas`` console script; returns the exit status."""
+    try:
+        args = _parser().parse_args(argv)
+        args.run(args)
+    except UsageError as exc:
+        print(f"pneucas: error: {exc}", file=sys.stderr)
+        return 2
+    except (ParameterError, ValueError, TypeError) as exc:
+        print(f"pneucas: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"pneucas: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except SimulationError as exc:
+        print(f"pneucas: simulation failed: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("pneucas: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,83 @@
+"""Simulation results: one frozen object with named, unit-documented columns."""
+
+from __future__ import annotations
+
+import difflib
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["SimResult", "SimulationError", "atomic_write"]
+
+
+class SimulationError(RuntimeError):
+    """The integration left the physical domain (NaN, infinity, non-positive pressure)."""
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """A simulated run sampled at every step, ``t = 0, dt, ..., duration``.
+
+    Columns are reached by name as attributes or items (``res.P1``, ``res["x_p"]``); a
+    mistyped name raises with a suggestion.  ``t`` is in s; ``units[name]`` gives each
+    column's SI unit.
+
+    Attributes
+    ----------
+    t : (n+1,) sample times, s.
+    columns : column names in CSV order (``t`` excluded).
+    data : (n+1, len(columns)) values.
+    units : name -> unit.
+    info : description of the run (scenario, friction model, dt, ...).
+    """
+
+    t: np.ndarray
+    columns: tuple[str, ...]
+    data: np.ndarray
+    units: dict = field(default_factory=dict)
+    info: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.data.shape != (self.t.size, len(self.columns)):
+            raise ValueError(f"data: expected shape {(self.t.size, len(self.columns))}, got {self.data.shape}")
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name == "t":
+            return self.t
+        try:
+            return self.data[:, self.columns.index(name)]
+        except ValueError:
+            close = difflib.get_close_matches(name, self.columns, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise KeyError(f"no column {name!r}{hint} (columns: {', '.join(self.columns)})") from None
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        if name.startswith("__") or name in ("t", "columns", "data", "units", "info"):
+            raise AttributeError(name)
+        try:
+            return self[name]
+        except KeyError as exc:
+            raise AttributeError(exc.args[0]) from None
+
+    def to_csv(self, path: str | Path) -> None:
+        """Write ``t`` and every column, 17 significant digits, atomically (no partial file)."""
+        table = np.column_stack([self.t, self.data]) + 0.0  # + 0.0 turns -0 into 0
+        atomic_write(path, lambda f: np.savetxt(f, table, delimiter=",", fmt="%.17g",
+                                                       header=",".join(("t",) + self.columns), comments=""))
+
+
+def atomic_write(path: str | Path, write, mode: str = "w") -> None:
+    """Call ``write(file)`` on a temporary file beside ``path``, then rename it into place,
+    so a failure never leaves a partial output file."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, mode) as f:
+            write(f)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise

@@ -1,0 +1,109 @@
+"""Open-loop simulation of the plant with fixed-step RK4 (thesis §6.1).
+
+The whole horizon is one CasADi Function (``mapaccum`` over the RK4 step), built once per
+(input, friction model, step, horizon) and cached; parameters enter it as an input, so a new
+parameter set costs no rebuild.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import casadi as ca
+import numpy as np
+
+from .inputs import open_loop_input
+from .integrate import horizon, rk4_step
+from .params import Params
+from .plant import OUTPUTS, STATE_UNITS, STATES, build_plant
+from .plant.model import OUTPUT_UNITS
+from .result import SimResult, SimulationError
+
+__all__ = ["simulate_open_loop", "check_trajectory", "step_count"]
+
+
+def step_count(duration: float, dt: float) -> int:
+    """Number of steps ``n`` with ``n dt = duration``; raises ``ValueError`` if not a whole number."""
+    if not (np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt: expected a positive step in s, got {dt!r}")
+    if not (np.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration: expected a positive time in s, got {duration!r}")
+    n = int(round(duration / dt))
+    if n < 1 or abs(n * dt - duration) > 1e-9 * max(duration, 1.0):
+        raise ValueError(f"duration: {duration!r} s is not a whole number of steps dt = {dt!r} s")
+    return n
+
+
+@functools.cache
+def _open_loop_functions(input_name: str, friction: str, dt: float, n: int, substeps: int):
+    plant = build_plant(friction)
+    x = ca.SX.sym("x", 6)
+    t = ca.SX.sym("t")
+    p = ca.SX.sym("p", plant.f.size1_in(2))
+    u = open_loop_input(input_name, t)
+    rhs = ca.Function("rhs", [x, t, p], [plant.f(x, u, p)], ["x", "t", "p"], ["xdot"])
+    run = horizon(rk4_step(rhs, dt, substeps), n)
+    out = ca.Function("out", [x, t, p], [ca.vertcat(*plant.h(x, u, p))], ["x", "t", "p"], ["y"]).map(n + 1)
+    return run, out
+
+
+def check_trajectory(t: np.ndarray, X: np.ndarray, names=STATES) -> None:
+    """Raise :class:`SimulationError` at the first sample where a state is not finite or a
+    pressure is not positive, naming the state, the time and the step."""
+    bad = ~np.isfinite(X)
+    for name in ("P1", "P2"):
+        if name in names:
+            bad[names.index(name)] |= X[names.index(name)] <= 0
+    if bad.any():
+        k = int(np.argmax(bad.any(axis=0)))
+        i = int(np.argmax(bad[:, k]))
+        raise SimulationError(
+            f"state {names[i]} became {X[i, k]!r} at t = {t[k]:.6g} s (step {k}): the integration left the "
+            f"physical domain; reduce dt or raise substeps"
+        )
+
+
+def simulate_open_loop(input: str = "sine", params: Params | None = None, friction: str = "lugre",
+                       duration: float = 20.0, dt: float = 1e-3, substeps: int = 1) -> SimResult:
+    """Simulate the open-loop plant driven by ``u(t)`` of (6.1) or (6.2).
+
+    Parameters
+    ----------
+    input : "sine" (6.1) or "dsine" (6.2).
+    params : physical parameters (default: canonical).
+    friction : "lugre" or "none".
+    duration, dt : horizon and RK4 step, s (1 ms as in §6.1).
+    substeps : RK4 sub-steps per ``dt`` (the input is still evaluated at the stage times).
+
+    Returns
+    -------
+    SimResult with columns ``x_v, P1, P2, v_p, x_p, z, F_f, u`` plus ``A_v, m1_dot, m2_dot,
+    V1, V2, F_stop``; ``u`` is the input after the +-u_max limit, before the deadband.
+
+    Raises
+    ------
+    ValueError for bad arguments; SimulationError if the run leaves the physical domain.
+
+    Examples
+    --------
+    >>> res = simulate_open_loop("sine", duration=0.1)
+    >>> res.t[-1], res.columns[:3]
+    (0.1, ('x_v', 'P1', 'P2'))
+    """
+    params = Params.canonical() if params is None else params
+    n = step_count(duration, dt)
+    run, out = _open_loop_functions(input, friction, float(dt), n, substeps)
+    t = np.arange(n + 1) * dt
+    pv = params.vector()
+    x0 = params.initial_state()
+    X = np.hstack([x0[:, None], np.asarray(run(x0, t[None, :-1], pv))])
+    check_trajectory(t, X)
+    Y = np.asarray(out(X, t[None, :], pv))
+    names = list(OUTPUTS)
+    u = Y[names.index("u_lim")]
+    extra = [k for k in OUTPUTS if k not in ("F_f", "u_lim")]
+    columns = STATES + ("F_f", "u") + tuple(extra)
+    data = np.column_stack([X.T, Y[names.index("F_f")], u] + [Y[names.index(k)] for k in extra])
+    units = dict(zip(STATES, STATE_UNITS)) | dict(zip(OUTPUTS, OUTPUT_UNITS)) | {"u": "V"}
+    info = dict(kind="open-loop", input=input, friction=friction, dt=dt, duration=duration, substeps=substeps)
+    return SimResult(t, columns, data, {c: units[c] for c in columns}, info)
