@@ -380,7 +380,7 @@ def phase_portrait(path, initial_conditions=None, t_end=60.0,
 
     x_eq, _ = belt_equilibrium(params)
     if initial_conditions is None:
-        initial_conditions = [(x_eq + 0.05, 0.0), (-4.0, 0.0), (5.0, 0.0), (0.0, 2.5)]
+        initial_conditions = [(x_eq + 0.05, 0.0), (-4.0, 0.0), (5.0, 0.0), (3.5, 1.5)]
     ics = [tuple(ic) for ic in initial_conditions]
     if not ics or any(len(ic) != 2 for ic in ics):
         raise ValueError("initial_conditions: expected a non-empty sequence of (x0, v0) pairs")

@@ -41,7 +41,7 @@ def _load_params(path: str | None) -> Params:
 
 
 def _cmd_simulate(args) -> None:
-    from .plotting import plot_open_loop, save_figure
+    from .plotting import OPEN_LOOP_PANELS, plot_panels, save_figure
     from .simulate import simulate_open_loop
 
     out = _output_path(args.out, "--out")
@@ -50,7 +50,9 @@ def _cmd_simulate(args) -> None:
     res = simulate_open_loop(args.input, params, args.friction, args.duration, args.dt, args.substeps)
     res.to_csv(out)
     if plot is not None:
-        save_figure(plot_open_loop(res), plot)
+        panels = OPEN_LOOP_PANELS["motion"] + OPEN_LOOP_PANELS["pressure_friction"]
+        title = f"open loop: {args.input} input, friction {args.friction}"
+        save_figure(plot_panels(res, panels, title), plot)
     print(f"wrote {out} ({res.t.size} rows)" + (f" and {plot}" if plot else ""))
 
 

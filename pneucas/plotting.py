@@ -1,4 +1,8 @@
-"""Thesis-style figures of simulated runs (matplotlib, Agg backend, written to files)."""
+"""Thesis-style figures of simulated runs (matplotlib, Agg backend, written to files).
+
+One parametrized piece draws every figure: a figure is a list of panels, a panel a y-label and
+the columns it shows.  The panel sets of the thesis figures are named here.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +15,41 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from .result import SimResult, atomic_write  # noqa: E402
 
-__all__ = ["plot_open_loop", "save_figure"]
+__all__ = ["Panel", "plot_panels", "save_figure", "OPEN_LOOP_PANELS"]
+
+Panel = tuple[str, tuple[tuple[str, str, float], ...]]
+"""``(y-label, ((column, legend label, scale), ...))``: columns drawn times ``scale``."""
+
+OPEN_LOOP_PANELS: dict[str, tuple[Panel, ...]] = {
+    # Figs. 6.1 / 6.3: control signal, position and velocity.
+    "motion": (
+        ("u [V]", (("u", "u", 1.0),)),
+        ("x_p [mm]", (("x_p", "x_p", 1e3),)),
+        ("v_p [m/s]", (("v_p", "v_p", 1.0),)),
+    ),
+    # Figs. 6.2 / 6.4: pressures and friction.
+    "pressure_friction": (
+        ("pressure [kPa]", (("P1", "P1", 1e-3), ("P2", "P2", 1e-3))),
+        ("F_f [N]", (("F_f", "F_f", 1.0),)),
+    ),
+}
+
+
+def plot_panels(res: SimResult, panels, title: str = ""):
+    """One figure with a row per panel, time on the shared x axis; returns the Figure."""
+    fig, axes = plt.subplots(len(panels), 1, figsize=(8, 2.3 * len(panels) + 0.6), sharex=True, squeeze=False)
+    for ax, (ylabel, lines) in zip(axes[:, 0], panels):
+        for column, label, scale in lines:
+            ax.plot(res.t, res[column] * scale, label=label, lw=1.2)
+        ax.set_ylabel(ylabel)
+        ax.grid(True, alpha=0.3)
+        if len(lines) > 1:
+            ax.legend(loc="best", fontsize=8)
+    axes[-1, 0].set_xlabel("t [s]")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return fig
 
 
 def save_figure(fig, path: str | Path) -> None:
@@ -20,29 +58,3 @@ def save_figure(fig, path: str | Path) -> None:
         atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110), mode="wb")
     finally:
         plt.close(fig)
-
-
-def plot_open_loop(res: SimResult, title: str | None = None):
-    """Figs. 6.1-6.4 in one figure: input, position and velocity, pressures, friction."""
-    fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
-    t = res.t
-    axes[0].plot(t, res.u, label="u (commanded)")
-    axes[0].set_ylabel("u [V]")
-    ax = axes[1]
-    ax.plot(t, res.x_p * 1e3, label="x_p")
-    ax.set_ylabel("x_p [mm]")
-    ax2 = ax.twinx()
-    ax2.plot(t, res.v_p, color="C1", label="v_p")
-    ax2.set_ylabel("v_p [m/s]", color="C1")
-    axes[2].plot(t, res.P1 / 1e3, label="P1")
-    axes[2].plot(t, res.P2 / 1e3, label="P2")
-    axes[2].set_ylabel("pressure [kPa]")
-    axes[2].legend(loc="upper right")
-    axes[3].plot(t, res.F_f, color="C3")
-    axes[3].set_ylabel("F_f [N]")
-    axes[3].set_xlabel("t [s]")
-    for a in axes:
-        a.grid(True, alpha=0.3)
-    fig.suptitle(title or f"open loop: {res.info.get('input')} input, friction {res.info.get('friction')}")
-    fig.tight_layout()
-    return fig
