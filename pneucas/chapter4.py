@@ -203,8 +203,9 @@ def _simulate(sys: _Switched, x0: float, v0: float, t_end: float, dt: float) -> 
             out = 1 if rate > 0 else -1
             t_exit = math.inf if rate == 0.0 else t + (out * sys.F_lvl - sys.held_force(x)) / rate
             b = min(t_exit, t_end)
-            tp = np.concatenate(([t], _grid_inside(grid, t, b)))
-            record(tp, x + sys.v_d * (tp - t), np.full(tp.size, sys.v_d), t, b, "stick")
+            if b > t:  # (a stick reached exactly at its exit boundary lasts no time)
+                tp = np.concatenate(([t], _grid_inside(grid, t, b)))
+                record(tp, x + sys.v_d * (tp - t), np.full(tp.size, sys.v_d), t, b, "stick")
             x, v, t = x + sys.v_d * (b - t), sys.v_d, b
             mode = out if b == t_exit else 0
             continue
@@ -381,7 +382,10 @@ def phase_portrait(path, initial_conditions=None, t_end=60.0,
     x_eq, _ = belt_equilibrium(params)
     if initial_conditions is None:
         initial_conditions = [(x_eq + 0.05, 0.0), (-4.0, 0.0), (5.0, 0.0), (3.5, 1.5)]
-    ics = [tuple(ic) for ic in initial_conditions]
+    try:
+        ics = [tuple(ic) for ic in initial_conditions]
+    except TypeError:
+        ics = []
     if not ics or any(len(ic) != 2 for ic in ics):
         raise ValueError("initial_conditions: expected a non-empty sequence of (x0, v0) pairs")
     path = Path(path)
