@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import numbers
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -186,9 +187,13 @@ def _canonical_values() -> tuple[tuple[str, float], ...]:
 
 def _check_value(f: dataclasses.Field, value) -> None:
     where = f"{f.metadata['section']}.{f.name}"
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise ParameterError(f"{where}: must be a real number, got {type(value).__name__} {value!r}")
-    if not math.isfinite(value):
+    try:
+        finite = math.isfinite(value)
+    except OverflowError:  # tomllib integers are unbounded
+        raise ParameterError(f"{where}: must be finite, got an integer too large for a float") from None
+    if not finite:
         raise ParameterError(f"{where}: must be finite, got {value!r}")
     rule = f.metadata["rule"]
     bad = {
@@ -214,12 +219,14 @@ def load(path: str | Path) -> Params:
     """
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")  # TOML is UTF-8 whatever the locale
     except OSError as exc:
         raise ParameterError(f"{path}: cannot read parameter file ({exc.strerror or exc})") from exc
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f"{path}: cannot read parameter file (not UTF-8 text: byte {exc.start})") from exc
     try:
         data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
+    except ValueError as exc:  # TOMLDecodeError, or e.g. an integer beyond Python's digit limit
         raise ParameterError(f"{path}: invalid TOML ({exc})") from exc
     return Params.from_dict(data, source=str(path))
 

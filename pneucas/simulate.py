@@ -107,3 +107,63 @@ def simulate_open_loop(input: str = "sine", params: Params | None = None, fricti
     units = dict(zip(STATES, STATE_UNITS)) | dict(zip(OUTPUTS, OUTPUT_UNITS)) | {"u": "V"}
     info = dict(kind="open-loop", input=input, friction=friction, dt=dt, duration=duration, substeps=substeps)
     return SimResult(t, columns, data, {c: units[c] for c in columns}, info)
+
+
+def simulate_closed_loop(controller: str, trajectory: str = "ramp", gains=None, params: Params | None = None,
+                         friction: str = "lugre", compensation: str = "none", observer: str = "none",
+                         duration: float = 20.0, dt: float = 1e-3, controller_params: Params | None = None) -> SimResult:
+    """Simulate a closed loop of chapter 6 (see :mod:`pneucas.closedloop` for the sampling).
+
+    Parameters
+    ----------
+    controller : "smc", "cascade", "backstepping" or "dabsmc".
+    trajectory : "ramp" (6.6, corrected) or "dsine" (6.3).
+    gains : :class:`pneucas.gains.Gains` (default: the thesis set of Table 6.3).
+    params : plant parameters (default canonical); ``controller_params`` the controller's
+        nominal model (default: the same as the plant's).
+    friction : plant friction, "lugre" or "none".
+    compensation : "none", "model" (SMC/cascade/backstepping) or "adaptive" (DAB-SMC).
+    observer : "none" or "pressure" (6.9).
+
+    Returns
+    -------
+    SimResult with the plant states, ``F_f, u, x_d, e, a_p``, the controller's internal states
+    and diagnostics (``F_f_hat``, ``s``, ...) and, with the observer, ``P1_hat, P2_hat``.
+    """
+    from .closedloop import build_closed_loop
+    from .gains import Gains, shipped
+
+    gains = shipped(controller) if gains is None else gains
+    if not isinstance(gains, Gains) or gains.controller != controller:
+        raise ValueError(f"gains: expected a Gains set for {controller!r}, got {getattr(gains, 'controller', gains)!r}")
+    params = Params.canonical() if params is None else params
+    pc = params if controller_params is None else controller_params
+    n = step_count(duration, dt)
+    alpha = gains.observer.get("alpha", 1.4)
+    cl = build_closed_loop(controller, trajectory, friction, compensation, observer, gains.options, alpha, dt)
+    run = _horizon(cl, n)
+    t = np.arange(n + 1) * dt
+    args = (params.vector(), pc.vector(), gains.vector())
+    X0 = cl.initial_state(params, gains)
+    X = np.hstack([X0[:, None], np.asarray(run(X0, t[None, :-1], *args))])
+    check_trajectory(t, X, cl.states)
+    Y = np.asarray(cl.outputs.map(n + 1)(X, t[None, :], *args))
+    check_trajectory(t, Y, cl.signals)
+    columns = cl.states[:6] + cl.signals[:4] + cl.states[6:] + cl.signals[4:]
+    order = list(range(6)) + [X.shape[0] + i for i in range(4)] + list(range(6, X.shape[0])) + \
+        [X.shape[0] + i for i in range(4, Y.shape[0])]
+    data = np.vstack([X, Y])[order].T
+    info = dict(kind="closed-loop", controller=controller, trajectory=trajectory, friction=friction,
+                compensation=compensation, observer=observer, gains=gains.label, dt=dt, duration=duration)
+    return SimResult(t, columns, data, {c: _UNITS.get(c, "") for c in columns}, info)
+
+
+@functools.lru_cache(maxsize=64)
+def _horizon(cl, n):
+    return cl.horizon(n)
+
+
+_UNITS = dict(zip(STATES, STATE_UNITS)) | dict(zip(OUTPUTS, OUTPUT_UNITS)) | {
+    "u": "V", "x_d": "m", "e": "m", "a_p": "m/s^2", "a_hat": "m/s^2", "A_v_cmd": "m^2", "F_f_hat": "N",
+    "z_hat": "m", "z0_hat": "m", "z1_hat": "m", "sigma0_hat": "N/m", "sigma1_hat": "N s/m", "sigma12_hat": "N s/m",
+    "P1_hat": "Pa", "P2_hat": "Pa", "P_tilde": "Pa", "e3": "Pa"}

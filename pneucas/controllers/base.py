@@ -1,0 +1,112 @@
+"""What every control law shares: the design model's pneumatic terms, the valve command, and
+the law interface.
+
+Design model (thesis §5 intro).  The laws assume a static valve ``x_v = k_v u`` (5.9), so
+``A_v = w k_v u`` (5.10) and ``u = A_v/(w k_v)`` (5.11), and write the pressure-difference
+dynamics as ``P_Delta' = p + b A_v`` (5.18) with
+
+- ``p = -r A v_p (P1/V1 + P2/V2)`` (5.14; the printed second denominator ``V_o1`` is ``V_o2``),
+- ``b = r R T (psi_1/V1 + psi_2/V2)`` (5.17), ``psi_i`` chosen by the switching rule (5.3).
+
+Resolving ``b`` without circularity.  ``b`` depends on the sign of ``A_v`` (charging chamber 1
+and exhausting chamber 2 for ``A_v >= 0``, the reverse for ``A_v < 0``), while the law gives
+``A_v = N/b`` for a demanded rate ``N`` (Pa/s).  Both branches ``b+`` and ``b-`` are positive
+whenever ``P_atm < P_i < P_s``, so ``sign(A_v) = sign(N)``: the law takes ``b = b+`` if
+``N >= 0`` and ``b = b-`` otherwise, then ``A_v = N/b``.  No iteration, no guess.  The
+printed (5.34) ``b_hat = sign(A_v) sqrt(b_min b_max)`` would instead make ``A_v sign(A_v) =
+|A_v|`` and could never produce a negative area; pneucas uses the state-dependent model ``b``
+above for every law (the geometric-mean constant is a robustness device of [13] that the
+thesis never evaluates numerically).  To keep ``b`` positive if a pressure estimate leaves
+``(P_atm, P_s)``, each ``psi`` is floored at 1 % of its choked value.
+
+References
+----------
+Thesis (5.9)-(5.18), (5.34); SPEC §2 "Controllers".
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from types import SimpleNamespace
+
+import casadi as ca
+
+from ..plant import chamber, flow, valve
+
+__all__ = ["Measurement", "LawResult", "pneumatic_terms", "control_gain", "valve_command", "measured_acceleration"]
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """Signals a law sees at one sample (CasADi expressions).
+
+    ``x_p`` m, ``v_p`` m/s, ``a_p`` m/s^2 (acceleration sensor of Fig. 5.1, used where a design
+    calls for ``v_p'`` and no observer replaces it), ``P1, P2`` Pa (measured, or the pressure
+    observer's estimates), and the reference ``xd = (x_d, x_d', x_d'', x_d''')``.
+    """
+
+    x_p: ca.SX
+    v_p: ca.SX
+    a_p: ca.SX
+    P1: ca.SX
+    P2: ca.SX
+    xd: tuple
+
+
+@dataclass(frozen=True)
+class LawResult:
+    """Output of a control law at one sample.
+
+    ``N``: the demanded ``b A_v`` (Pa/s) — converted to ``A_v`` and ``u`` by
+    :func:`valve_command`; ``state_rates``: ``name -> d/dt`` of the law's internal states;
+    ``signals``: named diagnostics logged by the simulation (errors, surfaces, estimates).
+    """
+
+    N: ca.SX
+    state_rates: dict = field(default_factory=dict)
+    signals: dict = field(default_factory=dict)
+
+
+def pneumatic_terms(m: Measurement, p: SimpleNamespace):
+    """``(p_term, b_plus, b_minus)`` of (5.14) and (5.17) at the measured state.
+
+    ``p_term`` Pa/s; ``b_plus`` (``A_v >= 0``) and ``b_minus`` (``A_v < 0``) in Pa/(m^2 s).
+    """
+    V1, V2 = chamber.volumes(m.x_p, p.V01, p.V02, p.A, p.L)
+    p_term = -p.r * p.A * m.v_p * (m.P1 / V1 + m.P2 / V2)  # (5.14)
+    gas = (p.C_d, p.T, p.R, p.r)
+    floor = 0.01 * p.C_d * p.P_s / ca.sqrt(p.T) * ca.sqrt(p.r / p.R * (2 / (p.r + 1)) ** ((p.r + 1) / (p.r - 1)))
+
+    def psi(P_from, P_to):
+        return ca.fmax(flow.nozzle_flux(P_from, P_to, *gas), floor)
+
+    rRT = p.r * p.R * p.T
+    b_plus = rRT * (psi(p.P_s, m.P1) / V1 + psi(m.P2, p.P_atm) / V2)  # (5.17), A_v >= 0
+    b_minus = rRT * (psi(m.P1, p.P_atm) / V1 + psi(p.P_s, m.P2) / V2)  # (5.17), A_v < 0
+    return p_term, b_plus, b_minus
+
+
+def control_gain(N, b_plus, b_minus):
+    """The branch of ``b`` consistent with ``sign(A_v) = sign(N)`` (see module docstring)."""
+    return ca.if_else(N >= 0, b_plus, b_minus)
+
+
+def valve_command(N, m: Measurement, p: SimpleNamespace, deadband_inverse: bool = False):
+    """``(u, A_v)``: the voltage realizing the demanded ``b A_v = N`` (5.11), limited to ``+-u_max``.
+
+    With ``deadband_inverse`` the valve deadband is pre-compensated, ``u + sign(u) u_db``
+    (off by default, as in the thesis).
+    """
+    _, b_plus, b_minus = pneumatic_terms(m, p)
+    A_v = N / control_gain(N, b_plus, b_minus)
+    u = A_v / (p.w * p.k_v)  # (5.11)
+    if deadband_inverse:
+        u = u + ca.sign(u) * p.u_db
+    return valve.limit_input(u, p.u_max), A_v
+
+
+def measured_acceleration(x, p: SimpleNamespace, friction: str):
+    """The plant's true ``v_p'`` at state ``x`` (an ideal accelerometer); independent of ``u``."""
+    from ..plant import equations
+
+    return equations(x, 0.0, p, friction)["xdot"][3]

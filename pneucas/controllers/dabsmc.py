@@ -1,0 +1,80 @@
+"""Dynamical adaptive backstepping-sliding mode control (DAB-SMC), thesis §5.4.
+
+Errors (5.131): ``e1 = x_p - x_d``, ``e2 = v_p - x_d' + k1 e1``,
+``alpha2 = (M (x_d'' - e1 - k1 e1' - k2 e2) + F_hat)/A`` (5.106), ``e3 = P_Delta - alpha2``,
+``s = G1 e1 + G2 e2 + e3`` (5.118).
+
+Law, *derived* (default).  Requiring ``s' = -k3 s - eta sign(s)`` (from (5.124)) with ``s'``
+of (5.119)-(5.120) and ``F_hat'`` neglected as in (5.116):
+
+``b A_v = -k3 s - eta sign(s) - p_hat - G1 e1' - G2 (a - x_d'' + k1 e1')
+          + M/A (x_d''' - e1' - k1 (a - x_d'') - k2 (a - x_d'' + k1 e1'))``
+
+where ``a`` is the acceleration: measured (stages of §6.3 before the observer) or the
+acceleration observer (5.134) ``a_hat = (P_Delta A - F_hat)/M + G3 s/(G2 + M/A (k1 + k2))``.
+Collected, the coefficient of ``(k1 e1' - x_d'')`` is ``G2 + (M/A) k2``; the printed (5.125)-
+(5.127) and (5.131) have ``G2 - k2`` (and ``x_d'', x_d'`` where ``x_d''', x_d''`` belong).
+``variant="printed"`` implements (5.131) as printed, for comparison.
+
+Friction (compensation "adaptive").  ``F_hat = s0 z0 - s1 |v|/g z1 + s12 v`` with the
+observers (5.133) ``z0' = v - e2/M - |v|/g z0``, ``z1' = v + e2/M |v|/g - |v|/g z1`` and the
+adaptive laws obtained from (5.98) with ``s~ = s - s_hat`` (5.92):
+
+``s0_hat' = -e2 z0/(g0 M)``, ``s1_hat' = +e2 |v| z1/(g1 M g)``, ``s12_hat' = -e2 v/(g12 M)``.
+
+The printed (5.109)-(5.111)/(5.132) have the opposite signs: (5.96) writes ``+gamma s~ s_hat'``
+for ``d/dt (gamma s~^2/2) = -gamma s~ s_hat'``; ``variant="printed"`` keeps them.
+``g(v)`` contains sigma0 (3.10): the controller uses its *nominal* sigma0 (and the identified
+F_C, F_S, v_s, §6.5 prerequisite (1)); using the estimate would make ``g`` time-varying, a term
+the derivation (5.98) does not have.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from .. import friction as fr
+from .base import LawResult, pneumatic_terms
+
+__all__ = ["GAINS", "ADAPTIVE_STATES", "VARIANTS", "law"]
+
+GAINS = ("k1", "k2", "k3", "Gamma1", "Gamma2", "Gamma3", "eta", "gamma0", "gamma1", "gamma12")
+ADAPTIVE_STATES = ("z0_hat", "z1_hat", "sigma0_hat", "sigma1_hat", "sigma12_hat")
+VARIANTS = ("derived", "printed")
+
+
+def law(m, xi: dict, g, p, adaptive: bool, acceleration: str, variant: str) -> LawResult:
+    """DAB-SMC at one sample; ``xi`` holds :data:`ADAPTIVE_STATES` when ``adaptive``."""
+    x_d, xd1, xd2, xd3 = m.xd
+    v = m.v_p
+    e1, e1_d = m.x_p - x_d, v - xd1
+    e2 = e1_d + g.k1 * e1  # (5.131)
+    rates = {}
+    if adaptive:
+        gv = fr.lugre_g(v, p.F_C, p.F_S, p.v_s, p.sigma0)
+        w = ca.fabs(v) / gv
+        F_hat = xi["sigma0_hat"] * xi["z0_hat"] - xi["sigma1_hat"] * w * xi["z1_hat"] + xi["sigma12_hat"] * v  # (5.97)
+        sign = 1.0 if variant == "derived" else -1.0
+        rates = {
+            "z0_hat": v - e2 / p.M - w * xi["z0_hat"],  # (5.107)
+            "z1_hat": v + e2 / p.M * w - w * xi["z1_hat"],  # (5.108)
+            "sigma0_hat": -sign * e2 * xi["z0_hat"] / (g.gamma0 * p.M),  # (5.109), sign corrected
+            "sigma1_hat": sign * e2 * w * xi["z1_hat"] / (g.gamma1 * p.M),  # (5.110), sign corrected
+            "sigma12_hat": -sign * e2 * v / (g.gamma12 * p.M),  # (5.111), sign corrected
+        }
+    else:
+        F_hat = ca.SX(0)
+    alpha2 = (p.M * (xd2 - e1 - g.k1 * e1_d - g.k2 * e2) + F_hat) / p.A  # (5.106)
+    e3 = (m.P1 - m.P2) - alpha2  # (5.113)
+    s = g.Gamma1 * e1 + g.Gamma2 * e2 + e3  # (5.118)
+    lead = g.Gamma2 + p.M / p.A * (g.k1 + g.k2)
+    a_obs = ((m.P1 - m.P2) * p.A - F_hat) / p.M + g.Gamma3 / lead * s  # (5.134)
+    a = a_obs if acceleration == "observer" else m.a_p
+    p_hat = pneumatic_terms(m, p)[0]
+    if variant == "derived":
+        N = (-g.k3 * s - g.eta * ca.sign(s) - p_hat - g.Gamma1 * e1_d - g.Gamma2 * (a - xd2 + g.k1 * e1_d)
+             + p.M / p.A * (xd3 - e1_d - g.k1 * (a - xd2) - g.k2 * (a - xd2 + g.k1 * e1_d)))
+    else:  # (5.131) as printed
+        N = (p.M / p.A * (xd2 + g.k1 * xd1 - e1_d) - lead * a - g.Gamma1 * e1_d
+             - (g.Gamma2 - g.k2) * (g.k1 * e1_d - xd2) - g.k3 * s - g.eta * ca.sign(s) - p_hat)
+    return LawResult(N, rates, {"e2": e2, "e3": e3, "s": s, "F_f_hat": F_hat, "a_hat": a})

@@ -1,0 +1,172 @@
+"""Controller gain sets: validated objects, loadable from TOML, shipped sets in ``data/gains``.
+
+A gain file names its controller and gives every gain; options, initial estimates and observer
+settings are optional::
+
+    controller = "dabsmc"
+    label = "thesis Table 6.3"
+    [gains]
+    k1 = 80.0            # ... every gain of the design
+    [options]            # optional, see OPTIONS
+    acceleration = "observer"
+    [initial]            # optional, DAB-SMC initial estimates (default: nominal values)
+    sigma0_hat = 4500.0
+    [observer]           # optional, pressure observer (6.9)
+    alpha = 1.4
+
+Errors are :class:`GainError` (a ``ValueError``) with one line naming the field.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .controllers import design
+
+__all__ = ["Gains", "GainError", "load_gains", "shipped", "SHIPPED_DIR", "OPTIONS", "OBSERVER_DEFAULTS"]
+
+SHIPPED_DIR = Path(__file__).with_name("data") / "gains"
+
+OPTIONS = {
+    # name: (default, allowed values or type, controllers it applies to)
+    "deadband_inverse": (False, bool, ("smc", "cascade", "backstepping", "dabsmc")),
+    "k_sm": (10000.0, float, ("smc", "cascade", "backstepping")),
+    "acceleration": ("measured", ("measured", "observer"), ("dabsmc",)),
+    "variant": ("derived", ("derived", "printed"), ("dabsmc",)),
+}
+"""Options: ``deadband_inverse`` pre-compensates the valve deadband (default off, as in the
+thesis); ``k_sm`` is the smoothing of (6.7) for model compensation; DAB-SMC ``acceleration``
+"measured" (accelerometer) or "observer" (5.134); ``variant`` "derived" or "printed" law."""
+
+INITIAL = ("sigma0_hat", "sigma1_hat", "sigma12_hat")
+OBSERVER_DEFAULTS = {"alpha": 1.4, "P1_hat0": 250e3, "P2_hat0": 250e3}
+"""Pressure observer: polytropic ``alpha`` in [1, r] (Pa-free), initial estimates in Pa (the
+true initial pressures are 305.9 kPa, so the observer starts 56 kPa off)."""
+
+
+class GainError(ValueError):
+    """An invalid gain file or value; one line naming the field."""
+
+
+@dataclass(frozen=True)
+class Gains:
+    """A gain set for one controller.
+
+    ``values``: gain name -> value, in the design's order; ``options``: see :data:`OPTIONS`;
+    ``initial``: DAB-SMC initial estimates (N/m, N s/m, N s/m; missing = nominal);
+    ``observer``: pressure-observer settings; ``label``: where the set comes from.
+    """
+
+    controller: str
+    values: dict
+    options: dict = field(default_factory=dict)
+    initial: dict = field(default_factory=dict)
+    observer: dict = field(default_factory=dict)
+    label: str = ""
+
+    def __post_init__(self):
+        d = _design(self.controller)
+        missing = [n for n in d.gains if n not in self.values]
+        if missing:
+            raise GainError(f"gains: missing {', '.join(missing)} for {self.controller}")
+        for name, value in self.values.items():
+            if name not in d.gains:
+                raise GainError(f"gains.{name}: unknown gain for {self.controller} (expected {', '.join(d.gains)})")
+            _number(f"gains.{name}", value, nonnegative=True)
+        object.__setattr__(self, "values", {n: float(self.values[n]) for n in d.gains})
+        opts = {}
+        for name, value in self.options.items():
+            if name not in OPTIONS or self.controller not in OPTIONS[name][2]:
+                valid = [k for k, v in OPTIONS.items() if self.controller in v[2]]
+                raise GainError(f"options.{name}: unknown option for {self.controller} (expected {', '.join(valid)})")
+            kind = OPTIONS[name][1]
+            if kind is bool and not isinstance(value, bool):
+                raise GainError(f"options.{name}: must be true or false, got {value!r}")
+            if kind is float:
+                _number(f"options.{name}", value, positive=True)
+                value = float(value)
+            if isinstance(kind, tuple) and value not in kind:
+                raise GainError(f"options.{name}: must be one of {', '.join(kind)}, got {value!r}")
+            opts[name] = value
+        object.__setattr__(self, "options", {k: opts.get(k, v[0]) for k, v in OPTIONS.items() if self.controller in v[2]})
+        for name, value in self.initial.items():
+            if self.controller != "dabsmc" or name not in INITIAL:
+                raise GainError(f"initial.{name}: unknown initial estimate for {self.controller}")
+            _number(f"initial.{name}", value)
+        for name, value in self.observer.items():
+            if name not in OBSERVER_DEFAULTS:
+                raise GainError(f"observer.{name}: unknown observer setting (expected {', '.join(OBSERVER_DEFAULTS)})")
+            _number(f"observer.{name}", value, positive=True)
+        alpha = self.observer.get("alpha", OBSERVER_DEFAULTS["alpha"])
+        if not 1.0 <= alpha <= 1.4:
+            raise GainError(f"observer.alpha: must lie in [1, 1.4] (isothermal to adiabatic), got {alpha!r}")
+
+    def vector(self) -> np.ndarray:
+        """Gain values in the design's order (the ``g`` input of closed-loop Functions)."""
+        return np.array(list(self.values.values()))
+
+    def replace(self, **values) -> "Gains":
+        """Copy with some gain values changed."""
+        return Gains(self.controller, {**self.values, **values}, self.options, self.initial, self.observer, self.label)
+
+    def with_options(self, **options) -> "Gains":
+        """Copy with some options changed."""
+        return Gains(self.controller, self.values, {**self.options, **options}, self.initial, self.observer, self.label)
+
+
+def _design(name):
+    try:
+        return design(name)
+    except ValueError as exc:
+        raise GainError(str(exc)) from None
+
+
+def _number(where, value, positive=False, nonnegative=False):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise GainError(f"{where}: must be a real number, got {type(value).__name__} {value!r}")
+    if not math.isfinite(value):
+        raise GainError(f"{where}: must be finite, got {value!r}")
+    if positive and value <= 0:
+        raise GainError(f"{where}: must be > 0, got {value!r}")
+    if nonnegative and value < 0:
+        raise GainError(f"{where}: must be >= 0, got {value!r}")
+
+
+def load_gains(path: str | Path, controller: str | None = None) -> Gains:
+    """Read a gain TOML file; if ``controller`` is given the file must be for it."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise GainError(f"{path}: cannot read gain file ({exc.strerror or exc})") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise GainError(f"{path}: invalid TOML ({exc})") from exc
+    unknown = sorted(set(data) - {"controller", "label", "gains", "options", "initial", "observer"})
+    if unknown:
+        raise GainError(f"{path}: unknown key(s) {', '.join(unknown)}")
+    name = data.get("controller")
+    if not isinstance(name, str):
+        raise GainError(f"{path}: missing 'controller = \"...\"'")
+    if controller is not None and name != controller:
+        raise GainError(f"{path}: gains are for {name!r}, not for {controller!r}")
+    for section in ("gains", "options", "initial", "observer"):
+        if not isinstance(data.get(section, {}), dict):
+            raise GainError(f"{path}: [{section}] must be a table")
+    try:
+        return Gains(name, data.get("gains", {}), data.get("options", {}), data.get("initial", {}),
+                     data.get("observer", {}), str(data.get("label", path.stem)))
+    except GainError as exc:
+        raise GainError(f"{path}: {exc}") from None
+
+
+def shipped(controller: str, which: str = "thesis") -> Gains:
+    """A gain set shipped with pneucas: ``which`` is "thesis" (Table 6.3) or "hand" (hand-tuned)."""
+    path = SHIPPED_DIR / f"{controller}_{which}.toml"
+    if not path.exists():
+        raise GainError(f"no shipped gain set {which!r} for {controller!r}")
+    return load_gains(path, controller)
