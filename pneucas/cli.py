@@ -41,17 +41,33 @@ def _load_params(path: str | None) -> Params:
 
 
 def _cmd_simulate(args) -> None:
-    from .plotting import OPEN_LOOP_PANELS, plot_panels, save_figure
-    from .simulate import simulate_open_loop
+    from .gains import load_gains, shipped
+    from .plotting import OPEN_LOOP_PANELS, closed_loop_panels, plot_panels, save_figure
+    from .simulate import simulate_closed_loop, simulate_open_loop
 
     out = _output_path(args.out, "--out")
     plot = _output_path(args.plot, "--plot") if args.plot else None
     params = _load_params(args.params)
-    res = simulate_open_loop(args.input, params, args.friction, args.duration, args.dt, args.substeps)
-    res.to_csv(out)
-    if plot is not None:
+    if args.input is not None:
+        for flag in ("trajectory", "gains", "compensation", "observer"):
+            if getattr(args, flag) is not None:
+                raise UsageError(f"--{flag} needs --controller (open-loop runs take --input only)")
+        res = simulate_open_loop(args.input, params, args.friction, args.duration, args.dt, args.substeps)
         panels = OPEN_LOOP_PANELS["motion"] + OPEN_LOOP_PANELS["pressure_friction"]
         title = f"open loop: {args.input} input, friction {args.friction}"
+    else:
+        if args.trajectory is None:
+            raise UsageError("--controller needs --trajectory {ramp,dsine}")
+        if args.substeps != 1:
+            raise UsageError("--substeps applies to open-loop runs only")
+        gains = load_gains(args.gains, args.controller) if args.gains else shipped(args.controller)
+        res = simulate_closed_loop(args.controller, args.trajectory, gains, params, args.friction,
+                                   args.compensation or "none", args.observer or "none", args.duration, args.dt)
+        panels = closed_loop_panels(res)
+        title = (f"{args.controller}, {args.trajectory}, friction {args.friction}, compensation "
+                 f"{args.compensation or 'none'}, observer {args.observer or 'none'} ({gains.label})")
+    res.to_csv(out)
+    if plot is not None:
         save_figure(plot_panels(res, panels, title), plot)
     print(f"wrote {out} ({res.t.size} rows)" + (f" and {plot}" if plot else ""))
 
@@ -83,15 +99,24 @@ def _positive_int(text: str) -> int:
 
 
 def _parser() -> argparse.ArgumentParser:
+    from .closedloop import OBSERVERS
+    from .controllers import DESIGNS
     from .inputs import INPUTS
     from .plant import FRICTION_MODELS
+    from .references import REFERENCES
 
     parser = _Parser(prog="pneucas", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     sim = sub.add_parser("simulate", help="simulate one run and write it as CSV")
     sim.add_argument("--params", help="parameter TOML file (default: canonical)")
-    sim.add_argument("--input", choices=sorted(INPUTS), required=True, help="open-loop input (6.1)/(6.2)")
+    mode = sim.add_mutually_exclusive_group(required=True)
+    mode.add_argument("--input", choices=sorted(INPUTS), help="open-loop input (6.1)/(6.2)")
+    mode.add_argument("--controller", choices=sorted(DESIGNS), help="closed loop with this controller")
+    sim.add_argument("--trajectory", choices=REFERENCES, help="reference (6.6) or (6.3), with --controller")
+    sim.add_argument("--gains", help="gain TOML file (default: the thesis set of Table 6.3)")
+    sim.add_argument("--compensation", choices=("none", "model", "adaptive"), help="friction compensation (default none)")
+    sim.add_argument("--observer", choices=OBSERVERS, help="pressure observer (6.9) replacing P1, P2 (default none)")
     sim.add_argument("--friction", choices=sorted(FRICTION_MODELS), default="lugre")
     sim.add_argument("--duration", type=_positive_float, default=20.0, help="s (default 20)")
     sim.add_argument("--dt", type=_positive_float, default=1e-3, help="RK4 step, s (default 1e-3)")

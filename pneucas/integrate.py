@@ -47,8 +47,14 @@ def rk4_step(rhs: ca.Function, h: float, substeps: int = 1, name: str = "rk4_ste
 
 
 def horizon(step: ca.Function, n: int) -> ca.Function:
-    """``n`` chained steps: ``(x0, t_grid (1 x n), w) -> X (nx x n)``, the states after each step.
+    """``n`` chained steps: ``(x0, t_grid (1 x n), *w) -> X (nx x n)``, the states after each step.
 
-    ``w`` is broadcast to every step; ``t_grid[k]`` is the start time of step ``k``.
+    ``step`` has inputs ``(x, t, *w)``; every ``w`` is a single column broadcast to all steps
+    (so the horizon itself can be mapped over parameter draws); ``t_grid[k]`` is the start time
+    of step ``k``.
     """
-    return step.mapaccum("horizon", n)
+    acc = step.mapaccum(n)
+    ins = [ca.MX.sym(step.name_in(0), step.sparsity_in(0)), ca.MX.sym("t_grid", 1, n)]
+    ins += [ca.MX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(2, step.n_in())]
+    out = acc(ins[0], ins[1], *[ca.repmat(w, 1, n) for w in ins[2:]])
+    return ca.Function("horizon", ins, [out], [step.name_in(0), "t_grid"] + step.name_in()[2:], ["trajectory"])

@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from .result import SimResult, atomic_write  # noqa: E402
 
-__all__ = ["Panel", "plot_panels", "save_figure", "OPEN_LOOP_PANELS"]
+__all__ = ["Panel", "plot_panels", "save_figure", "OPEN_LOOP_PANELS", "closed_loop_panels"]
 
 Panel = tuple[str, tuple[tuple[str, str, float], ...]]
 """``(y-label, ((column, legend label, scale), ...))``: columns drawn times ``scale``."""
@@ -33,6 +33,24 @@ OPEN_LOOP_PANELS: dict[str, tuple[Panel, ...]] = {
         ("F_f [N]", (("F_f", "F_f", 1.0),)),
     ),
 }
+
+
+def closed_loop_panels(res: SimResult) -> tuple[Panel, ...]:
+    """Panels of the chapter-6 figures for a closed-loop run: position and reference, error,
+    control signal, pressures (and estimates), velocity, friction (and estimate), acceleration
+    (and estimate) — the estimate panels only when the run has them."""
+    has = set(res.columns)
+    panels = [
+        ("x_p [mm]", (("x_p", "x_p", 1e3), ("x_d", "x_d", 1e3))),
+        ("e [mm]", (("e", "e", 1e3),)),
+        ("u [V]", (("u", "u", 1.0),)),
+        ("pressure [kPa]", tuple((c, c, 1e-3) for c in ("P1", "P2", "P1_hat", "P2_hat") if c in has)),
+        ("v_p [m/s]", (("v_p", "v_p", 1.0),)),
+        ("friction [N]", (("F_f", "F_f", 1.0),) + ((("F_f_hat", "F_f_hat", 1.0),) if "F_f_hat" in has else ())),
+    ]
+    if "a_hat" in has:
+        panels.append(("acceleration [m/s^2]", (("a_p", "a_p", 1.0), ("a_hat", "a_hat", 1.0))))
+    return tuple(panels)
 
 
 def plot_panels(res: SimResult, panels, title: str = ""):

@@ -170,15 +170,8 @@ def _random_horizon(n_steps: int) -> ca.Function:
     t = ca.SX.sym("t")
     w = ca.SX.sym("w", n_p + N_SIG)
     rhs = ca.Function("rhs", [x, t, w], [plant.f(x, _signal(w[n_p:], t), w[:n_p])], ["x", "t", "w"], ["xdot"])
-    run = horizon(rk4_step(rhs, DT, SUBSTEPS), n_steps)
-    # mapaccum maps *every* non-accumulated input: run's w is (n_w x n_steps), and a (n_w x 1)
-    # argument is only broadcast when called directly.  Mapped over draws, a (n_w x draws)
-    # argument would be tiled across the steps instead, so fix w to one column first.
-    x0 = ca.MX.sym("x0", 6)
-    t_grid = ca.MX.sym("t_grid", 1, n_steps)
-    w1 = ca.MX.sym("w", n_p + N_SIG)
-    return ca.Function("random_horizon", [x0, t_grid, w1], [run(x0, t_grid, ca.repmat(w1, 1, n_steps))],
-                       ["x0", "t_grid", "w"], ["X"])
+    # horizon() takes w as one column broadcast to every step, so it can be mapped over draws
+    return horizon(rk4_step(rhs, DT, SUBSTEPS), n_steps)
 
 
 def test_random_horizon_matches_reference():
