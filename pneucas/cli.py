@@ -78,6 +78,33 @@ def _cmd_reproduce(args) -> None:
     reproduce(Path(args.out), progress=lambda line: print(line, flush=True))
 
 
+def _cmd_verify(args) -> None:
+    import json
+
+    from .gains import load_gains
+    from .result import atomic_write
+    from .verify import verify
+
+    out = _output_path(args.json, "--json") if args.json else None
+    gains = load_gains(args.gains, args.controller) if args.gains else None
+    report = verify(args.controller, gains, n=args.points, starts=args.starts)
+    print(f"pneucas verify {args.controller} ({report['gains']['label']}), compensation {report['compensation']}")
+    for c in report["claims"]:
+        print(f"  {c['id']:<18} {c['verdict']:<24} residual abs {c['max_abs_residual']:.3g} rel {c['max_rel_residual']:.2g}"
+              f"  {c['detail']}")
+    for law in report["laws"]:
+        print(f"  law {law['id']:<14} {'matches' if law['matches'] else 'DIFFERS':<8} {law['detail']}")
+    if "Q" in report:
+        print(f"  Q (derived) minors {', '.join(f'{m:.6g}' for m in report['sylvester_minors'])}: "
+              f"{'positive definite' if report['positive_definite'] else 'NOT positive definite'}")
+    fal = report["falsification"]
+    print(f"  falsification: max V' found {fal['max_Vdot']:.4g} ({fal['samples']} samples, {fal['starts']} IPOPT starts)"
+          + (" > 0: the decrease condition fails in the box" if fal["found_positive"] else ": no point with V' > 0"))
+    if out is not None:
+        atomic_write(out, lambda f: json.dump(report, f, indent=1))
+        print(f"wrote {out}")
+
+
 def _positive_float(text: str) -> float:
     try:
         value = float(text)
@@ -124,6 +151,14 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", required=True, help="CSV file to write")
     sim.add_argument("--plot", help="PNG file for a thesis-style figure")
     sim.set_defaults(run=_cmd_simulate)
+
+    ver = sub.add_parser("verify", help="check the thesis's printed stability claims for a design")
+    ver.add_argument("controller", choices=sorted(DESIGNS))
+    ver.add_argument("--gains", help="gain TOML file (default: the thesis set of Table 6.3)")
+    ver.add_argument("--json", help="write the report as JSON")
+    ver.add_argument("--points", type=_positive_int, default=10000, help="random points per claim (default 10000)")
+    ver.add_argument("--starts", type=_positive_int, default=8, help="IPOPT starts of the falsification search")
+    ver.set_defaults(run=_cmd_verify)
 
     rep = sub.add_parser("reproduce", help="reproduce the thesis's simulations: figures and summary")
     rep.add_argument("--out", required=True, help="output folder (created if missing)")

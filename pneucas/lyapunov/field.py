@@ -1,0 +1,121 @@
+"""The continuous closed-loop vector field that the thesis's Lyapunov arguments live on.
+
+The derivations of chapter 5 assume the *design model*: a static valve ``x_v = k_v u`` (5.9), no
+deadband, no saturation, ``b_hat = b``, and continuous (unsampled) feedback.  This module builds
+that closed loop symbolically, with the real LuGre plant friction and the controller's own
+estimates, so that any expression's time derivative is taken by CasADi along it:
+
+``S = [P1, P2, v_p, x_p, z, xi..., x_d, x_d', x_d'', x_d''']``, ``S' = F(S)``,
+
+where ``xi`` are the controller's internal states and the reference is a free derivative chain
+(``x_d''''`` is one more free symbol), so a claim that holds on the field holds for every
+reference.  The controller's nominal parameters are the plant's (one parameter vector), as the
+derivations assume; gains stay symbolic.
+
+References
+----------
+Thesis (5.9)-(5.19), (5.89); SPEC §3.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from types import SimpleNamespace
+
+import casadi as ca
+
+from .. import friction as fr
+from ..controllers import Measurement, design
+from ..controllers.base import control_gain, pneumatic_terms
+from ..params import symbolic
+from ..plant import chamber, flow
+
+__all__ = ["Field", "build_field", "PLANT"]
+
+PLANT = ("P1", "P2", "v_p", "x_p", "z")
+REF = ("x_d", "xd1", "xd2", "xd3")
+
+
+@dataclass(frozen=True, eq=False)
+class Field:
+    """A symbolic closed loop.
+
+    Attributes
+    ----------
+    S, S_dot : state vector and its time derivative (SX columns).
+    names : names of the entries of ``S``.
+    sym : every named symbol (states, ``xd4``, gains by name, parameters by name).
+    p, g : parameter and gain symbol vectors (inputs of any Function built from the field).
+    signals : the law's diagnostics (``s``, ``e2``, ``F_f_hat`` ...), ``A_v``, ``N``, ``F_f``.
+    extra : symbols that are inputs but not states (``xd4``).
+    """
+
+    S: ca.SX
+    S_dot: ca.SX
+    names: tuple
+    sym: SimpleNamespace
+    p: ca.SX
+    g: ca.SX
+    signals: dict
+    extra: ca.SX
+
+    def dt(self, expr):
+        """Time derivative of ``expr`` along the field (chain rule by CasADi)."""
+        return ca.jtimes(expr, self.S, self.S_dot)
+
+    def function(self, name: str, exprs: list) -> ca.Function:
+        """``(S, extra, g, p) -> exprs`` as a Function."""
+        return ca.Function(name, [self.S, self.extra, self.g, self.p], exprs, ["S", "extra", "g", "p"],
+                           [f"o{i}" for i in range(len(exprs))])
+
+
+def plant_rates(P1, P2, v_p, x_p, z, A_v, p):
+    """Design-model plant: (2.21), (2.22), (3.10) with the orifice area ``A_v`` imposed."""
+    gas = (p.P_s, p.P_atm, p.C_d, p.T, p.R, p.r)
+    V1, V2 = chamber.volumes(x_p, p.V01, p.V02, p.A, p.L)
+    m1 = flow.chamber_mass_flow(A_v, P1, *gas)
+    m2 = flow.chamber_mass_flow(-A_v, P2, *gas)
+    g = fr.lugre_g(v_p, p.F_C, p.F_S, p.v_s, p.sigma0)
+    zdot = fr.lugre_zdot(v_p, z, g)
+    F_f = fr.lugre_force(v_p, z, zdot, p.sigma0, p.sigma1, p.sigma2)
+    return (chamber.pressure_rate(P1, V1, p.A * v_p, m1, p.alpha, p.R, p.T),
+            chamber.pressure_rate(P2, V2, -p.A * v_p, m2, p.alpha, p.R, p.T),
+            ((P1 - P2) * p.A - F_f) / p.M, v_p, zdot, F_f)
+
+
+@functools.cache
+def build_field(controller: str, compensation: str, options: tuple = (), variant: str | None = None) -> Field:
+    """The design-model closed loop of ``controller`` (see module docstring).
+
+    ``options`` as sorted ``(name, value)`` pairs (``pneucas.gains.OPTIONS``); ``variant``
+    overrides the DAB-SMC law variant.
+    """
+    d = design(controller)
+    opts = dict(options)
+    opts.setdefault("k_sm", 10000.0)
+    opts.setdefault("acceleration", "measured")
+    opts["variant"] = variant or opts.get("variant", "derived")
+    states = d.states(compensation)
+    p, pn = symbolic()
+    g = ca.SX.sym("g", len(d.gains))
+    gn = {n: g[i] for i, n in enumerate(d.gains)}
+    plant = [ca.SX.sym(n) for n in PLANT]
+    xi = [ca.SX.sym(n) for n in states]
+    ref = [ca.SX.sym(n) for n in REF]
+    xd4 = ca.SX.sym("xd4")
+    P1, P2, v_p, x_p, z = plant
+    # the true acceleration does not depend on A_v: get it once with A_v = 0
+    a_true = plant_rates(P1, P2, v_p, x_p, z, 0.0, pn)[2]
+    m = Measurement(x_p, v_p, a_true, P1, P2, tuple(ref))
+    res = d.evaluate(m, dict(zip(states, xi)), SimpleNamespace(**gn), pn, compensation, opts)
+    _, b_plus, b_minus = pneumatic_terms(m, pn)
+    A_v = res.N / control_gain(res.N, b_plus, b_minus)  # b_hat = b (5.16)-(5.18)
+    P1d, P2d, vd, xd_, zd, F_f = plant_rates(P1, P2, v_p, x_p, z, A_v, pn)
+    S = ca.vertcat(*plant, *xi, *ref)
+    S_dot = ca.vertcat(P1d, P2d, vd, xd_, zd, *[res.state_rates[n] for n in states], *ref[1:], xd4)
+    names = PLANT + states + REF
+    sym = SimpleNamespace(**dict(zip(names, list(plant) + xi + ref)), xd4=xd4, **gn,
+                          **{n: getattr(pn, n) for n in vars(pn)})
+    signals = {**res.signals, "A_v": A_v, "N": res.N, "F_f": F_f, "a_true": a_true}
+    return Field(S, S_dot, names, sym, p, g, signals, ca.vertcat(xd4))
