@@ -124,7 +124,7 @@ def _falsify(f, vdot, gains, params, n, seed, starts):
     X = np.vstack([S, extra])
     g, p = gains.vector(), params.vector()
     vals = np.asarray(fun.map(n)(X, g[:, None], p[:, None])).ravel()
-    scale = float(np.max(np.abs(vals))) or 1.0
+    scale = float(np.median(np.abs(vals))) or 1.0  # the max would flatten the objective near V' = 0
     xs = ca.SX.sym("xs", x.shape[0])  # scaled decision variable in [0, 1]
     obj = -fun(lo + (hi - lo) * xs, g, p) / scale
     solver = ca.nlpsol("falsify", "ipopt", {"x": xs, "f": obj},
