@@ -44,6 +44,8 @@ thesis); ``k_sm`` is the smoothing of (6.7) for model compensation; DAB-SMC ``ac
 "measured" (accelerometer) or "observer" (5.134); ``variant`` "derived" or "printed" law."""
 
 INITIAL = ("sigma0_hat", "sigma1_hat", "sigma12_hat")
+_DIVISORS = {"smc": ("phi",), "dabsmc": ("gamma0", "gamma1", "gamma12")}
+"""Gains the laws divide by, which must be > 0 (the others only >= 0: 0 switches a term off)."""
 OBSERVER_DEFAULTS = {"alpha": 1.4, "P1_hat0": 250e3, "P2_hat0": 250e3}
 """Pressure observer: polytropic ``alpha`` in [1, r] (Pa-free), initial estimates in Pa (the
 true initial pressures are 305.9 kPa, so the observer starts 56 kPa off)."""
@@ -77,7 +79,9 @@ class Gains:
         for name, value in self.values.items():
             if name not in d.gains:
                 raise GainError(f"gains.{name}: unknown gain for {self.controller} (expected {', '.join(d.gains)})")
-            _number(f"gains.{name}", value, nonnegative=True)
+            # divisors must be > 0: phi in sat(s/phi) (5.39), gamma_i in 1/gamma_i of (5.132);
+            # 0 passed validation and gave inf/NaN in the simulation
+            _number(f"gains.{name}", value, nonnegative=True, positive=name in _DIVISORS.get(self.controller, ()))
         object.__setattr__(self, "values", {n: float(self.values[n]) for n in d.gains})
         opts = {}
         for name, value in self.options.items():
@@ -129,7 +133,11 @@ def _design(name):
 def _number(where, value, positive=False, nonnegative=False):
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise GainError(f"{where}: must be a real number, got {type(value).__name__} {value!r}")
-    if not math.isfinite(value):
+    try:
+        finite = math.isfinite(value)
+    except OverflowError:  # an int beyond float range escaped as a traceback from the CLI
+        raise GainError(f"{where}: must be finite, got an integer too large for a float") from None
+    if not finite:
         raise GainError(f"{where}: must be finite, got {value!r}")
     if positive and value <= 0:
         raise GainError(f"{where}: must be > 0, got {value!r}")
@@ -140,11 +148,17 @@ def _number(where, value, positive=False, nonnegative=False):
 def load_gains(path: str | Path, controller: str | None = None) -> Gains:
     """Read a gain TOML file; if ``controller`` is given the file must be for it."""
     path = Path(path)
+    # as params.load: TOML is UTF-8 whatever the locale; a non-UTF-8 byte or an integer beyond
+    # Python's digit limit (a ValueError, not a TOMLDecodeError) gave a message without the file
     try:
-        data = tomllib.loads(path.read_text())
+        text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise GainError(f"{path}: cannot read gain file ({exc.strerror or exc})") from exc
-    except tomllib.TOMLDecodeError as exc:
+    except UnicodeDecodeError as exc:
+        raise GainError(f"{path}: cannot read gain file (not UTF-8 text: byte {exc.start})") from exc
+    try:
+        data = tomllib.loads(text)
+    except ValueError as exc:  # TOMLDecodeError, or an integer beyond the digit limit
         raise GainError(f"{path}: invalid TOML ({exc})") from exc
     unknown = sorted(set(data) - {"controller", "label", "gains", "options", "initial", "observer"})
     if unknown:
