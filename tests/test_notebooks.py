@@ -1,0 +1,73 @@
+"""The chapter-6 notebooks run top to bottom, for real, and are stored without outputs.
+
+Each notebook reads its simulated horizon from the environment variable ``PNEUCAS_NB_DURATION``
+(default 20 s, the thesis's) in its first code cell, tagged ``parameters``.  The default run
+executes every notebook with a reduced horizon (:data:`QUICK_DURATION`), which exercises every
+cell and every check; the ``slow`` test runs them with the full 20 s.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+nbformat = pytest.importorskip("nbformat")
+nbclient = pytest.importorskip("nbclient")
+
+NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
+NOTEBOOKS = ("01_open_loop_validation", "02_previous_controllers", "03_dabsmc", "04_pressure_observer")
+QUICK_DURATION = 4.0  # s: the first ramp transition and hold
+FULL_DURATION = 20.0  # s, as in the thesis
+CELL_TIMEOUT = 120  # s per cell
+
+
+def _path(name: str) -> Path:
+    return NOTEBOOK_DIR / f"{name}.ipynb"
+
+
+def _execute(name: str, duration: float, workdir: Path, monkeypatch) -> nbformat.NotebookNode:
+    nb = nbformat.read(_path(name), as_version=4)
+    monkeypatch.setenv("PNEUCAS_NB_DURATION", repr(duration))  # the kernel inherits the environment
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    client = nbclient.NotebookClient(nb, timeout=CELL_TIMEOUT, kernel_name="python3",
+                                     resources={"metadata": {"path": str(workdir)}})
+    client.execute()  # raises CellExecutionError on the first failing cell
+    return nb
+
+
+def _check_ran(nb, duration: float) -> None:
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    errors = [o for c in code for o in c.outputs if o.output_type == "error"]
+    assert not errors, f"error outputs: {[(o.ename, o.evalue) for o in errors]}"
+    first = "".join(o.get("text", "") for o in code[0].outputs if o.output_type == "stream")
+    assert f"DURATION = {duration:g} s" in first, f"the parameter cell did not take the duration: {first!r}"
+    last = "".join(o.get("text", "") for o in code[-1].outputs if o.output_type == "stream")
+    assert "RMS" in last, f"the final cell printed no metrics table: {last!r}"
+    assert any(o.output_type == "display_data" and "image/png" in o.get("data", {})
+               for c in code for o in c.outputs), "no figure was drawn"
+
+
+@pytest.mark.parametrize("name", NOTEBOOKS)
+def test_notebook_is_stored_without_outputs(name):
+    nb = nbformat.read(_path(name), as_version=4)
+    nbformat.validate(nb)
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    dirty = [i for i, c in enumerate(code) if c.outputs or c.execution_count is not None]
+    assert not dirty, f"{name}: code cells {dirty} have outputs or execution counts"
+    assert "parameters" in code[0].metadata.get("tags", []), f"{name}: first code cell is not tagged 'parameters'"
+    assert "PNEUCAS_NB_DURATION" in code[0].source and "DURATION" in code[0].source
+    assert nb.cells[0].cell_type == "markdown" and "thesis" in nb.cells[0].source.lower()
+
+
+@pytest.mark.parametrize("name", NOTEBOOKS)
+def test_notebook_runs(name, tmp_path, monkeypatch):
+    nb = _execute(name, QUICK_DURATION, tmp_path, monkeypatch)
+    _check_ran(nb, QUICK_DURATION)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", NOTEBOOKS)
+def test_notebook_runs_full_duration(name, tmp_path, monkeypatch):
+    nb = _execute(name, FULL_DURATION, tmp_path, monkeypatch)
+    _check_ran(nb, FULL_DURATION)
