@@ -9,11 +9,13 @@ and written atomically, so a failed command leaves no output file behind.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
 from .params import ParameterError, Params, load
 from .result import SimulationError
+from .tuning.engine import TuningError
 
 __all__ = ["main"]
 
@@ -52,7 +54,8 @@ def _cmd_simulate(args) -> None:
         for flag in ("trajectory", "gains", "compensation", "observer"):
             if getattr(args, flag) is not None:
                 raise UsageError(f"--{flag} needs --controller (open-loop runs take --input only)")
-        res = simulate_open_loop(args.input, params, args.friction, args.duration, args.dt, args.substeps)
+        res = simulate_open_loop(args.input, params, args.friction, args.duration, args.dt, args.substeps,
+                                 backend=args.backend)
         panels = OPEN_LOOP_PANELS["motion"] + OPEN_LOOP_PANELS["pressure_friction"]
         title = f"open loop: {args.input} input, friction {args.friction}"
     else:
@@ -62,7 +65,8 @@ def _cmd_simulate(args) -> None:
             raise UsageError("--substeps applies to open-loop runs only")
         gains = load_gains(args.gains, args.controller) if args.gains else shipped(args.controller)
         res = simulate_closed_loop(args.controller, args.trajectory, gains, params, args.friction,
-                                   args.compensation or "none", args.observer or "none", args.duration, args.dt)
+                                   args.compensation or "none", args.observer or "none", args.duration, args.dt,
+                                   backend=args.backend)
         panels = closed_loop_panels(res)
         title = (f"{args.controller}, {args.trajectory}, friction {args.friction}, compensation "
                  f"{args.compensation or 'none'}, observer {args.observer or 'none'} ({gains.label})")
@@ -74,6 +78,9 @@ def _cmd_simulate(args) -> None:
 
 def _cmd_reproduce(args) -> None:
     from .reproduce import reproduce
+
+    if args.backend is not None:  # read by simulate in this process and in reproduce's workers
+        os.environ["PNEUCAS_BACKEND"] = args.backend
 
     reproduce(Path(args.out), progress=lambda line: print(line, flush=True))
 
@@ -103,6 +110,90 @@ def _cmd_verify(args) -> None:
     if out is not None:
         atomic_write(out, lambda f: json.dump(report, f, indent=1))
         print(f"wrote {out}")
+
+
+def _cmd_tune(args) -> None:
+    from .gains import save_gains, shipped
+    from .tuning.engine import tune
+    from .tuning.report import before_after_figure, held_out, write_report
+    from .tuning.spec import load_spec
+
+    out = _output_path(args.out, "--out")
+    if args.report is not None and Path(args.report).is_file():
+        raise UsageError(f"--report: {args.report!r} is a file, expected a folder")
+    spec = load_spec(args.spec)
+    print(f"tuning {spec.controller} ({', '.join(spec.bounds)}) on {', '.join(spec.references)}, "
+          f"{len(spec.scenarios)} scenario(s), horizon {spec.horizon} s", flush=True)
+    result = tune(spec, progress=lambda line: print(line, flush=True), best_so_far=args.best_so_far)
+    save_gains(result.gains, out)
+    print(f"IPOPT {result.status} after {result.iterations} iterations, {result.wall_time:.1f} s; exact-plant cost "
+          f"{result.exact_start:.6e} -> {result.exact_final:.6e}; wrote {out}")
+    if args.report is not None:
+        folder = Path(args.report)
+        folder.mkdir(parents=True, exist_ok=True)
+        sets = {"thesis": shipped(spec.controller), "start": spec.base, "tuned": result.gains}
+        rows = held_out(spec, sets, draws=args.draws)
+        before_after_figure(spec, sets, folder / "before_after.png")
+        write_report(folder / "report.md", spec, result, rows, folder / "before_after.png")
+        print(f"wrote {folder / 'report.md'}")
+
+
+# -- export (pneucas.codegen) ------------------------------------------------------------------
+
+def _cmd_export(args) -> None:
+    from .codegen import generate, make_export
+    from .gains import load_gains
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out: {args.out!r} is a file, expected a folder")
+    if not out.parent.exists():
+        raise UsageError(f"--out: folder {str(out.parent)!r} does not exist")
+    own = {"controller": ("reference",), "plant": ("step",), "closed-loop": ()}
+    for flag in ("reference", "step"):
+        if getattr(args, flag) is not None and flag not in own[args.kind]:
+            raise UsageError(f"--{flag} does not apply to export {args.kind}")
+    closed = ("controller", "gains", "trajectory", "compensation", "observer")
+    if args.kind == "plant":
+        for flag in closed:
+            if getattr(args, flag) is not None:
+                raise UsageError(f"--{flag} does not apply to export plant (use export closed-loop)")
+    elif args.controller is None:
+        raise UsageError(f"export {args.kind} needs --controller {{smc,cascade,backstepping,dabsmc}}")
+    options = dict(friction=args.friction, dt=args.dt, params_input=args.parameters == "inputs")
+    if args.kind == "plant":
+        options["step_input"] = args.step == "input"
+    else:
+        options |= dict(trajectory=args.trajectory or "ramp", compensation=args.compensation or "none",
+                        observer=args.observer or "none")
+    if args.kind == "controller":
+        options["reference_input"] = args.reference != "time"
+    gains = load_gains(args.gains, args.controller) if args.gains else None
+    export = make_export(args.kind, args.controller, gains, _load_params(args.params), name=args.name, **options)
+    result = generate(export, out, duration=args.duration)
+    print(f"wrote {out}/ ({len(result.files)} files, C functions {export.name}_*): build with `make -C {out}`")
+
+
+def _add_export_parser(sub, designs, references, frictions, observers) -> None:
+    exp = sub.add_parser("export", help="write C99 step functions, a header, a Makefile and an example main.c")
+    exp.add_argument("kind", choices=("controller", "plant", "closed-loop"))
+    exp.add_argument("--controller", choices=sorted(designs), help="control law (controller, closed-loop)")
+    exp.add_argument("--gains", help="gain TOML file (default: the thesis set of Table 6.3)")
+    exp.add_argument("--params", help="parameter TOML file (default: canonical)")
+    exp.add_argument("--trajectory", choices=references, help="reference of the example / generated in C (default ramp)")
+    exp.add_argument("--compensation", choices=("none", "model", "adaptive"), help="friction compensation (default none)")
+    exp.add_argument("--observer", choices=observers, help="pressure observer (6.9) replacing P1, P2 (default none)")
+    exp.add_argument("--friction", choices=sorted(frictions), default="lugre", help="plant friction (default lugre)")
+    exp.add_argument("--dt", type=_positive_float, default=1e-3, help="sample period / RK4 step, s (default 1e-3)")
+    exp.add_argument("--parameters", choices=("baked", "inputs"), default="baked",
+                     help="gains and parameters baked into the code or passed at each call (default baked)")
+    exp.add_argument("--reference", choices=("input", "time"),
+                     help="controller: reference samples as an input, or t with the reference in C (default input)")
+    exp.add_argument("--step", choices=("baked", "input"), help="plant: RK4 step h baked in or an input (default baked)")
+    exp.add_argument("--name", help="prefix of the C symbols and files (default e.g. dabsmc_controller)")
+    exp.add_argument("--duration", type=_positive_float, default=20.0, help="default duration of main.c, s (default 20)")
+    exp.add_argument("--out", required=True, help="output folder (created if missing)")
+    exp.set_defaults(run=_cmd_export)
 
 
 def _positive_float(text: str) -> float:
@@ -150,6 +241,8 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--substeps", type=_positive_int, default=1, help="RK4 sub-steps per dt (default 1)")
     sim.add_argument("--out", required=True, help="CSV file to write")
     sim.add_argument("--plot", help="PNG file for a thesis-style figure")
+    sim.add_argument("--backend", choices=("vm", "compiled"),
+                     help="CasADi VM or generated C compiled once and cached (default: $PNEUCAS_BACKEND, else vm)")
     sim.set_defaults(run=_cmd_simulate)
 
     ver = sub.add_parser("verify", help="check the thesis's printed stability claims for a design")
@@ -160,9 +253,20 @@ def _parser() -> argparse.ArgumentParser:
     ver.add_argument("--starts", type=_positive_int, default=8, help="IPOPT starts of the falsification search")
     ver.set_defaults(run=_cmd_verify)
 
+    tun = sub.add_parser("tune", help="optimize gains with IPOPT over a simulated tracking cost")
+    tun.add_argument("spec", help="tuning specification TOML (see tuning/)")
+    tun.add_argument("--out", required=True, help="gain TOML file to write")
+    tun.add_argument("--report", help="folder for report.md and before_after.png (held-out validation)")
+    tun.add_argument("--draws", type=int, default=100, help="held-out parameter draws in the report (default 100)")
+    tun.add_argument("--best-so-far", action="store_true", help="on failure or Ctrl-C keep the best feasible iterate")
+    tun.set_defaults(run=_cmd_tune)
+
     rep = sub.add_parser("reproduce", help="reproduce the thesis's simulations: figures and summary")
     rep.add_argument("--out", required=True, help="output folder (created if missing)")
+    rep.add_argument("--backend", choices=("vm", "compiled"), help="simulation backend (as for simulate)")
     rep.set_defaults(run=_cmd_reproduce)
+
+    _add_export_parser(sub, DESIGNS, REFERENCES, FRICTION_MODELS, OBSERVERS)
     return parser
 
 
@@ -182,6 +286,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except SimulationError as exc:
         print(f"pneucas: simulation failed: {exc}", file=sys.stderr)
+        return 1
+    except TuningError as exc:
+        print(f"pneucas: tuning failed: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("pneucas: interrupted", file=sys.stderr)

@@ -28,7 +28,7 @@ import numpy as np
 
 from .controllers import design
 
-__all__ = ["Gains", "GainError", "load_gains", "shipped", "SHIPPED_DIR", "OPTIONS", "OBSERVER_DEFAULTS"]
+__all__ = ["Gains", "GainError", "load_gains", "save_gains", "shipped", "SHIPPED_DIR", "OPTIONS", "OBSERVER_DEFAULTS"]
 
 SHIPPED_DIR = Path(__file__).with_name("data") / "gains"
 
@@ -176,6 +176,22 @@ def load_gains(path: str | Path, controller: str | None = None) -> Gains:
                      data.get("observer", {}), str(data.get("label", path.stem)))
     except GainError as exc:
         raise GainError(f"{path}: {exc}") from None
+
+
+def save_gains(gains: Gains, path: str | Path) -> None:
+    """Write ``gains`` as a gain TOML file (atomically), loadable with :func:`load_gains`."""
+    from .result import atomic_write
+
+    def value(v):
+        return ("true" if v else "false") if isinstance(v, bool) else f'"{v}"' if isinstance(v, str) else repr(float(v))
+
+    lines = [f'controller = "{gains.controller}"', f"label = {value(gains.label)}", "[gains]"]
+    lines += [f"{k} = {value(v)}" for k, v in gains.values.items()]
+    for section in ("options", "initial", "observer"):
+        body = getattr(gains, section)
+        if body:
+            lines += [f"[{section}]"] + [f"{k} = {value(v)}" for k, v in body.items()]
+    atomic_write(path, lambda f: f.write("\n".join(lines) + "\n"))
 
 
 def shipped(controller: str, which: str = "thesis") -> Gains:

@@ -1,0 +1,205 @@
+"""Tuning specifications: what to tune, against what cost, on which scenarios (TOML).
+
+Example (``tuning/dabsmc.toml``)::
+
+    controller = "dabsmc"
+    compensation = "adaptive"        # friction compensation of the tuned loop
+    friction = "lugre"               # plant friction
+    observer = "none"
+    base_gains = "hand"              # shipped set ("thesis", "hand", ...) or a gain file path:
+                                     # start values of tuned gains, values of the others, options
+    references = ["ramp"]
+    horizon = 8.0                    # s, simulated per reference and scenario
+    dt = 1e-3
+    [tune]                           # tuned gains: [lower, upper]; log-parametrized
+    k2 = [10.0, 1000.0]
+    [weights]                        # cost = mean over runs of mean_k(e e_k^2 + u u_k^2 + du du_k^2)
+    e = 1.0                          # 1/m^2
+    u = 1e-8                         # 1/V^2
+    du = 0.0                         # 1/(V/s)^2
+    [smoothing]
+    delta = 0.01                     # surrogate width, relative to each argument's RMS
+    [constraints]
+    sylvester_margin = 1e-3          # DAB-SMC: normalized Sylvester minors of Q >= margin
+    [[scenarios]]                    # plant parameter multipliers; "friction" scales all of
+    name = "nominal"                 # sigma0, sigma1, sigma2, F_S, F_C
+    [[scenarios]]
+    name = "heavy"
+    M = 1.2
+    [solver]
+    max_iter = 30
+    [solver.ipopt]                   # passed to IPOPT as ipopt.<name>
+    tol = 1e-6
+
+Errors are :class:`SpecError` (a ``ValueError``), one line naming the field.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..closedloop import OBSERVERS
+from ..controllers import design
+from ..gains import GainError, Gains, load_gains, shipped
+from ..params import Params
+from ..plant import FRICTION_MODELS
+from ..references import REFERENCES
+
+__all__ = ["TuningSpec", "SpecError", "load_spec", "FRICTION_FIELDS"]
+
+FRICTION_FIELDS = ("sigma0", "sigma1", "sigma2", "F_S", "F_C")
+_TOP = {"controller", "compensation", "friction", "observer", "base_gains", "references", "horizon", "dt",
+        "tune", "weights", "smoothing", "constraints", "scenarios", "solver"}
+
+
+class SpecError(ValueError):
+    """An invalid tuning specification; one line naming the field."""
+
+
+@dataclass(frozen=True)
+class TuningSpec:
+    """A validated tuning specification (see the module docstring for the fields)."""
+
+    controller: str
+    base: Gains
+    bounds: dict
+    compensation: str = "none"
+    friction: str = "lugre"
+    observer: str = "none"
+    references: tuple = ("ramp",)
+    horizon: float = 8.0
+    dt: float = 1e-3
+    weights: dict = field(default_factory=lambda: {"e": 1.0, "u": 0.0, "du": 0.0})
+    delta: float = 0.01
+    sylvester_margin: float = 1e-3
+    scenarios: tuple = ({"name": "nominal"},)
+    max_iter: int = 30
+    ipopt: dict = field(default_factory=dict)
+    source: str = ""
+
+    def plant_params(self, nominal: Params) -> list[Params]:
+        """The plant parameters of every scenario."""
+        out = []
+        for sc in self.scenarios:
+            changes = {}
+            for key, factor in sc.items():
+                if key == "name":
+                    continue
+                for name in (FRICTION_FIELDS if key == "friction" else (key,)):
+                    changes[name] = getattr(nominal, name) * factor
+            out.append(nominal.replace(**changes))
+        return out
+
+
+def _num(where, value, positive=True):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise SpecError(f"{where}: must be a finite number, got {value!r}")
+    if positive and value <= 0:
+        raise SpecError(f"{where}: must be > 0, got {value!r}")
+    return float(value)
+
+
+def load_spec(path: str | Path) -> TuningSpec:
+    """Read and validate a tuning specification file."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise SpecError(f"{path}: cannot read tuning spec ({exc.strerror or exc})") from exc
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise SpecError(f"{path}: invalid TOML ({exc})") from exc
+    try:
+        return _from_dict(data, path)
+    except (SpecError, GainError) as exc:
+        raise SpecError(f"{path}: {exc}") from None
+
+
+def _from_dict(data: dict, path: Path) -> TuningSpec:
+    unknown = sorted(set(data) - _TOP)
+    if unknown:
+        raise SpecError(f"unknown key(s) {', '.join(unknown)}")
+    controller = data.get("controller")
+    if not isinstance(controller, str):
+        raise SpecError("controller: missing (e.g. controller = \"dabsmc\")")
+    try:
+        d = design(controller)
+        d.check(data.get("compensation", "none"))
+    except ValueError as exc:
+        raise SpecError(str(exc)) from None
+    for key, choices in (("friction", FRICTION_MODELS), ("observer", OBSERVERS)):
+        if data.get(key, "lugre" if key == "friction" else "none") not in choices:
+            raise SpecError(f"{key}: must be one of {', '.join(choices)}, got {data[key]!r}")
+    base = data.get("base_gains", "thesis")
+    if not isinstance(base, str):
+        raise SpecError(f"base_gains: must be a shipped set name or a file path, got {base!r}")
+    candidate = (path.parent / base) if not Path(base).is_absolute() else Path(base)
+    gains = load_gains(candidate, controller) if candidate.suffix == ".toml" else shipped(controller, base)
+    refs = data.get("references", ["ramp"])
+    if not isinstance(refs, list) or not refs or any(r not in REFERENCES for r in refs):
+        raise SpecError(f"references: must be a non-empty list of {', '.join(REFERENCES)}, got {refs!r}")
+    tune = data.get("tune")
+    if not isinstance(tune, dict) or not tune:
+        raise SpecError("tune: missing table of tuned gains, e.g. [tune] k1 = [1.0, 1000.0]")
+    bounds = {}
+    for name, b in tune.items():
+        if name not in d.gains:
+            raise SpecError(f"tune.{name}: unknown gain for {controller} (expected {', '.join(d.gains)})")
+        if not (isinstance(b, list) and len(b) == 2):
+            raise SpecError(f"tune.{name}: must be [lower, upper], got {b!r}")
+        lo, hi = _num(f"tune.{name}[0]", b[0]), _num(f"tune.{name}[1]", b[1])
+        if not lo < hi:
+            raise SpecError(f"tune.{name}: lower bound {lo!r} must be below upper bound {hi!r}")
+        start = gains.values[name]
+        if not lo <= start <= hi:
+            raise SpecError(f"tune.{name}: start value {start!r} (from base_gains) lies outside [{lo!r}, {hi!r}]")
+        bounds[name] = (lo, hi)
+    weights = {"e": 1.0, "u": 0.0, "du": 0.0}
+    for k, v in data.get("weights", {}).items():
+        if k not in weights:
+            raise SpecError(f"weights.{k}: unknown weight (expected e, u, du)")
+        weights[k] = _num(f"weights.{k}", v, positive=False)
+        if weights[k] < 0:
+            raise SpecError(f"weights.{k}: must be >= 0, got {v!r}")
+    if weights["e"] <= 0:
+        raise SpecError("weights.e: the tracking weight must be > 0")
+    scenarios = data.get("scenarios", [{"name": "nominal"}])
+    nominal = Params.canonical()
+    if not isinstance(scenarios, list) or not scenarios:
+        raise SpecError("scenarios: must be a non-empty array of tables ([[scenarios]])")
+    for i, sc in enumerate(scenarios):
+        if not isinstance(sc, dict):
+            raise SpecError(f"scenarios[{i}]: must be a table")
+        for k, v in sc.items():
+            if k == "name":
+                continue
+            if k != "friction" and k not in Params.names():
+                raise SpecError(f"scenarios[{i}].{k}: unknown parameter")
+            _num(f"scenarios[{i}].{k}", v)
+    spec_tmp = TuningSpec(controller, gains, bounds, scenarios=tuple(scenarios))
+    try:
+        spec_tmp.plant_params(nominal)
+    except ValueError as exc:
+        raise SpecError(f"scenarios: {exc}") from None
+    for section, allowed in (("smoothing", {"delta"}), ("constraints", {"sylvester_margin"})):
+        extra = set(data.get(section, {})) - allowed
+        if extra:
+            raise SpecError(f"{section}.{sorted(extra)[0]}: unknown key")
+    solver = dict(data.get("solver", {}))
+    ipopt = solver.pop("ipopt", {})
+    max_iter = solver.pop("max_iter", 30)
+    if solver:
+        raise SpecError(f"solver.{sorted(solver)[0]}: unknown key (expected max_iter, [solver.ipopt])")
+    if isinstance(max_iter, bool) or not isinstance(max_iter, int) or max_iter < 1:
+        raise SpecError(f"solver.max_iter: must be a positive integer, got {max_iter!r}")
+    horizon, dt = _num("horizon", data.get("horizon", 8.0)), _num("dt", data.get("dt", 1e-3))
+    if abs(round(horizon / dt) * dt - horizon) > 1e-9 * horizon:
+        raise SpecError(f"horizon: {horizon!r} s is not a whole number of steps dt = {dt!r} s")
+    return TuningSpec(
+        controller, gains, bounds, data.get("compensation", "none"), data.get("friction", "lugre"),
+        data.get("observer", "none"), tuple(refs), horizon, dt, weights,
+        _num("smoothing.delta", data.get("smoothing", {}).get("delta", 0.01)),
+        _num("constraints.sylvester_margin", data.get("constraints", {}).get("sylvester_margin", 1e-3)),
+        tuple(scenarios), max_iter, dict(ipopt), str(path))
