@@ -46,15 +46,25 @@ def rk4_step(rhs: ca.Function, h: float, substeps: int = 1, name: str = "rk4_ste
     return ca.Function(name, [x, t, w], [xk], [rhs.name_in(i) for i in range(3)], ["x_next"])
 
 
-def horizon(step: ca.Function, n: int) -> ca.Function:
+def horizon(step: ca.Function, n: int, block: int = 1000) -> ca.Function:
     """``n`` chained steps: ``(x0, t_grid (1 x n), *w) -> X (nx x n)``, the states after each step.
 
     ``step`` has inputs ``(x, t, *w)``; every ``w`` is a single column broadcast to all steps
     (so the horizon itself can be mapped over parameter draws); ``t_grid[k]`` is the start time
-    of step ``k``.
+    of step ``k``.  Long horizons are built as ``mapaccum`` over blocks of ``block`` steps, each
+    itself a ``mapaccum``: the same computation, but building a 20 000-step Function takes a
+    fraction of the time of one flat ``mapaccum``.
     """
-    acc = step.mapaccum(n)
     ins = [ca.MX.sym(step.name_in(0), step.sparsity_in(0)), ca.MX.sym("t_grid", 1, n)]
     ins += [ca.MX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(2, step.n_in())]
-    out = acc(ins[0], ins[1], *[ca.repmat(w, 1, n) for w in ins[2:]])
+    if n <= block or n % block:
+        out = step.mapaccum(n)(ins[0], ins[1], *[ca.repmat(w, 1, n) for w in ins[2:]])
+    else:
+        inner = horizon(step, block, block)
+        x, tg = ca.MX.sym("x", step.sparsity_in(0)), ca.MX.sym("t_grid", 1, block)
+        ws = [ca.MX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(2, step.n_in())]
+        X_block = inner(x, tg, *ws)
+        chunk = ca.Function("block", [x, tg, *ws], [X_block[:, -1], X_block])
+        m = n // block
+        _, out = chunk.mapaccum("blocks", m, [0], [0])(ins[0], ins[1], *[ca.repmat(w, 1, m) for w in ins[2:]])
     return ca.Function("horizon", ins, [out], [step.name_in(0), "t_grid"] + step.name_in()[2:], ["trajectory"])

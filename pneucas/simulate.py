@@ -35,16 +35,21 @@ def step_count(duration: float, dt: float) -> int:
 
 
 @functools.cache
-def _open_loop_functions(input_name: str, friction: str, dt: float, n: int, substeps: int):
+def _open_loop_step(input_name: str, friction: str, dt: float, substeps: int):
     plant = build_plant(friction)
     x = ca.SX.sym("x", 6)
     t = ca.SX.sym("t")
     p = ca.SX.sym("p", plant.f.size1_in(2))
     u = open_loop_input(input_name, t)
     rhs = ca.Function("rhs", [x, t, p], [plant.f(x, u, p)], ["x", "t", "p"], ["xdot"])
-    run = horizon(rk4_step(rhs, dt, substeps), n)
-    out = ca.Function("out", [x, t, p], [ca.vertcat(*plant.h(x, u, p))], ["x", "t", "p"], ["y"]).map(n + 1)
-    return run, out
+    out = ca.Function("out", [x, t, p], [ca.vertcat(*plant.h(x, u, p))], ["x", "t", "p"], ["y"])
+    return rk4_step(rhs, dt, substeps), out
+
+
+@functools.cache
+def _open_loop_functions(input_name: str, friction: str, dt: float, n: int, substeps: int):
+    step, out = _open_loop_step(input_name, friction, dt, substeps)
+    return horizon(step, n), out.map(n + 1)
 
 
 def check_trajectory(t: np.ndarray, X: np.ndarray, names=STATES) -> None:
@@ -64,7 +69,7 @@ def check_trajectory(t: np.ndarray, X: np.ndarray, names=STATES) -> None:
 
 
 def simulate_open_loop(input: str = "sine", params: Params | None = None, friction: str = "lugre",
-                       duration: float = 20.0, dt: float = 1e-3, substeps: int = 1) -> SimResult:
+                       duration: float = 20.0, dt: float = 1e-3, substeps: int = 1, backend: str | None = None) -> SimResult:
     """Simulate the open-loop plant driven by ``u(t)`` of (6.1) or (6.2).
 
     Parameters
@@ -74,6 +79,9 @@ def simulate_open_loop(input: str = "sine", params: Params | None = None, fricti
     friction : "lugre" or "none".
     duration, dt : horizon and RK4 step, s (1 ms as in §6.1).
     substeps : RK4 sub-steps per ``dt`` (the input is still evaluated at the stage times).
+    backend : "vm" (CasADi VM) or "compiled" (generated C, built once and cached; VM with a
+        notice when no C compiler exists); ``None``: ``$PNEUCAS_BACKEND``, else "vm".
+        Both give the same numbers (:mod:`pneucas.codegen.compiled`).
 
     Returns
     -------
@@ -92,13 +100,19 @@ def simulate_open_loop(input: str = "sine", params: Params | None = None, fricti
     """
     params = Params.canonical() if params is None else params
     n = step_count(duration, dt)
-    run, out = _open_loop_functions(input, friction, float(dt), n, substeps)
     t = np.arange(n + 1) * dt
     pv = params.vector()
     x0 = params.initial_state()
-    X = np.hstack([x0[:, None], np.asarray(run(x0, t[None, :-1], pv))])
-    check_trajectory(t, X)
-    Y = np.asarray(out(X, t[None, :], pv))
+    from .codegen.compiled import compiled_trajectory, use_compiled
+
+    if use_compiled(backend):
+        X, Y = compiled_trajectory(*_open_loop_step(input, friction, float(dt), substeps))(x0, t, [pv])
+        check_trajectory(t, X)
+    else:
+        run, out = _open_loop_functions(input, friction, float(dt), n, substeps)
+        X = np.hstack([x0[:, None], np.asarray(run(x0, t[None, :-1], pv))])
+        check_trajectory(t, X)
+        Y = np.asarray(out(X, t[None, :], pv))
     names = list(OUTPUTS)
     u = Y[names.index("u_lim")]
     extra = [k for k in OUTPUTS if k not in ("F_f", "u_lim")]
@@ -111,7 +125,8 @@ def simulate_open_loop(input: str = "sine", params: Params | None = None, fricti
 
 def simulate_closed_loop(controller: str, trajectory: str = "ramp", gains=None, params: Params | None = None,
                          friction: str = "lugre", compensation: str = "none", observer: str = "none",
-                         duration: float = 20.0, dt: float = 1e-3, controller_params: Params | None = None) -> SimResult:
+                         duration: float = 20.0, dt: float = 1e-3, controller_params: Params | None = None,
+                         backend: str | None = None) -> SimResult:
     """Simulate a closed loop of chapter 6 (see :mod:`pneucas.closedloop` for the sampling).
 
     Parameters
@@ -124,6 +139,7 @@ def simulate_closed_loop(controller: str, trajectory: str = "ramp", gains=None, 
     friction : plant friction, "lugre" or "none".
     compensation : "none", "model" (SMC/cascade/backstepping) or "adaptive" (DAB-SMC).
     observer : "none" or "pressure" (6.9).
+    backend : "vm", "compiled" or ``None``, as for :func:`simulate_open_loop`.
 
     Returns
     -------
@@ -141,13 +157,19 @@ def simulate_closed_loop(controller: str, trajectory: str = "ramp", gains=None, 
     n = step_count(duration, dt)
     alpha = gains.observer.get("alpha", 1.4)
     cl = build_closed_loop(controller, trajectory, friction, compensation, observer, gains.options, alpha, dt)
-    run = _horizon(cl, n)
     t = np.arange(n + 1) * dt
     args = (params.vector(), pc.vector(), gains.vector())
     X0 = cl.initial_state(params, gains)
-    X = np.hstack([X0[:, None], np.asarray(run(X0, t[None, :-1], *args))])
-    check_trajectory(t, X, cl.states)
-    Y = np.asarray(cl.outputs.map(n + 1)(X, t[None, :], *args))
+    from .codegen.compiled import compiled_trajectory, use_compiled
+
+    if use_compiled(backend):
+        X, Y = compiled_trajectory(cl.step, cl.outputs)(X0, t, args)
+        check_trajectory(t, X, cl.states)
+    else:
+        run, outputs = _horizon(cl, n)
+        X = np.hstack([X0[:, None], np.asarray(run(X0, t[None, :-1], *args))])
+        check_trajectory(t, X, cl.states)
+        Y = np.asarray(outputs(X, t[None, :], *args))
     check_trajectory(t, Y, cl.signals)
     columns = cl.states[:6] + cl.signals[:4] + cl.states[6:] + cl.signals[4:]
     order = list(range(6)) + [X.shape[0] + i for i in range(4)] + list(range(6, X.shape[0])) + \
@@ -160,7 +182,7 @@ def simulate_closed_loop(controller: str, trajectory: str = "ramp", gains=None, 
 
 @functools.lru_cache(maxsize=64)
 def _horizon(cl, n):
-    return cl.horizon(n)
+    return cl.horizon(n), cl.outputs.map(n + 1)
 
 
 _UNITS = dict(zip(STATES, STATE_UNITS)) | dict(zip(OUTPUTS, OUTPUT_UNITS)) | {
