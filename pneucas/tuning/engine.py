@@ -9,8 +9,8 @@ along the sampled closed loop of :mod:`pneucas.closedloop`, divided by its value
 horizon (``mapaccum``), differentiated exactly by CasADi's reverse-mode AD.  Multiple shooting
 would add the closed-loop state at every sample as variables and defect constraints — tens of
 thousands of variables for a handful of gains — without helping here: the loop is stable at the
-start, so the single-shooting gradient is well conditioned.  IPOPT gets the exact gradient and
-a limited-memory Hessian.
+start, so the single-shooting gradient is well conditioned.  IPOPT minimizes ``log(J/J_start)`` (same minimizer, tolerances relative to the cost) with the
+exact gradient and a limited-memory Hessian.
 
 Smoothing.  While optimizing, every non-smooth operation of the closed-loop step (sign, |.|,
 deadband and saturation min/max, flow switching, the nozzle's sqrt at equal pressures) is
@@ -185,7 +185,7 @@ class _Progress(ca.Callback):
             return [1]
 
     def _record(self, arg):
-        f = float(arg[ca.nlpsol_out().index("f")]) * self.scale
+        f = float(np.exp(float(arg[ca.nlpsol_out().index("f")]))) * self.scale
         g = np.asarray(arg[ca.nlpsol_out().index("g")]).ravel()
         viol = float(np.max(np.maximum(self.margin - g, 0.0))) if g.size else 0.0
         x = np.asarray(arg[0]).ravel().copy()
@@ -213,7 +213,8 @@ class Minimum:
 
 def minimize(J: ca.Function, theta0, lbx, ubx, constraints: ca.Function | None = None, margin: float = 0.0,
              max_iter: int = 30, ipopt: dict | None = None, progress: Callable[[str], None] = lambda s: None) -> Minimum:
-    """Minimize ``J(theta)`` (scaled by ``J(theta0)``) with IPOPT: exact gradient by AD,
+    """Minimize ``J(theta)`` with IPOPT — as ``log(J/J(theta0))``, so that IPOPT's tolerances
+    are relative to the cost whatever its units — with the exact gradient by AD,
     limited-memory Hessian, bounds ``lbx <= theta <= ubx`` and ``constraints(theta) >= margin``.
 
     On ``KeyboardInterrupt`` (Ctrl-C) IPOPT is stopped and the status is "Interrupted".
@@ -222,7 +223,7 @@ def minimize(J: ca.Function, theta0, lbx, ubx, constraints: ca.Function | None =
     if not np.isfinite(J0) or J0 <= 0:
         raise TuningError(f"the start cost is {J0!r}: the start gains do not give a usable run")
     theta = ca.MX.sym("theta", len(theta0))
-    nlp = {"x": theta, "f": J(theta) / J0}
+    nlp = {"x": theta, "f": ca.log(J(theta) / J0)}  # log: scale-free, tolerances are relative
     if constraints is not None:
         nlp["g"] = constraints(theta)
     ng = 0 if constraints is None else constraints.size1_out(0)
