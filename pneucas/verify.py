@@ -20,7 +20,7 @@ from .lyapunov.claims import backstepping_claims, cascade_claims, dabsmc_claims,
 from .lyapunov.field import build_field
 from .lyapunov.laws import compare_terms, solve_affine
 from .lyapunov.observer import observer_claims
-from .lyapunov.sylvester import Q_derived, Q_printed, minors
+from .lyapunov.sylvester import Q_derived, Q_printed, minors, minors_derived
 from .params import Params
 
 __all__ = ["verify", "COMPENSATION"]
@@ -181,7 +181,8 @@ def verify(controller: str, gains: Gains | None = None, n: int = 10000, seed: in
                      "Q from the Hessian of the quadratic part of (5.124): off-diagonals are half the printed ones",
                      float(np.abs(Qd - Qp).max()), float(np.abs(Qd - Qp).max() / np.abs(Qd).max()), 0)
         verdicts.append(Qv)
-        md, mp = np.array(minors(ca.DM(Qd))).ravel(), np.array(minors(ca.DM(Qp))).ravel()
+        md = np.array(ca.evalf(minors_derived(*args))).ravel()
+        mp = np.array(minors(ca.DM(Qp))).ravel()
         report |= {"Q": Qd.tolist(), "Q_printed": Qp.tolist(), "sylvester_minors": md.tolist(),
                    "sylvester_minors_printed": mp.tolist(), "positive_definite": bool(np.all(md > 0))}
         vdot = f.dt(V3)

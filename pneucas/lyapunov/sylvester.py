@@ -6,6 +6,13 @@ is written over symbols ``e = (e1, e2, e3)`` and ``Q = -(1/2) d^2/de^2`` of it, 
 ``V3' = -e^T Q e - eta |s| - ...``.  The verifier separately checks that the derived ``V3'``
 along the closed loop equals that expression (claim (5.124)).  The leading principal minors are
 CasADi Functions of the gains and ``A, M`` for reuse as tuning constraints.
+
+Minors of the derived Q are evaluated in closed form (:func:`minors_derived`): at SI-scale
+gains Q's entries span 15 orders of magnitude (``k3 Gamma1^2`` against ``A/M``) and a generic
+determinant cancels catastrophically — it can even get the sign of ``det Q`` wrong.  With
+``a = A/M`` the closed forms are ``m1 = k1 + k3 G1^2``, ``m2 = k1 k2 + k1 k3 G2^2 + k2 k3 G1^2``
+and ``m3 = k3 (k1 (k2 + a G2) - a^2 G1^2/4) - k1 a^2/4``; a test checks them against the
+determinants of the Hessian-derived Q at moderate gains and in exact rational arithmetic.
 """
 
 from __future__ import annotations
@@ -14,7 +21,7 @@ import functools
 
 import casadi as ca
 
-__all__ = ["Q_derived", "Q_printed", "minors", "sylvester"]
+__all__ = ["Q_derived", "Q_printed", "minors", "minors_derived", "sylvester"]
 
 _NAMES = ("k1", "k2", "k3", "Gamma1", "Gamma2", "A", "M")
 
@@ -44,9 +51,22 @@ def minors(Q):
     return ca.vertcat(Q[0, 0], ca.det(Q[:2, :2]), ca.det(Q))
 
 
+def minors_derived(k1, k2, k3, Gamma1, Gamma2, A, M):
+    """Leading principal minors of the derived Q in closed form (no cancellation)."""
+    a = A / M
+    return ca.vertcat(k1 + k3 * Gamma1**2, k1 * k2 + k1 * k3 * Gamma2**2 + k2 * k3 * Gamma1**2,
+                      k3 * (k1 * (k2 + a * Gamma2) - a**2 * Gamma1**2 / 4) - k1 * a**2 / 4)
+
+
 @functools.cache
 def sylvester(which: str = "derived") -> ca.Function:
-    """``(k1, k2, k3, Gamma1, Gamma2, A, M) -> (Q, minors)`` for the derived or printed Q."""
+    """``(k1, k2, k3, Gamma1, Gamma2, A, M) -> (Q, minors)`` for the derived or printed Q.
+
+    The printed Q's minors are generic determinants (mind the cancellation at large gains)."""
     y = _symbols()
-    Q = (Q_derived if which == "derived" else Q_printed)(*y.values())
-    return ca.Function(f"sylvester_{which}", list(y.values()), [Q, minors(Q)], list(_NAMES), ["Q", "minors"])
+    if which == "derived":
+        Q, m = Q_derived(*y.values()), minors_derived(*y.values())
+    else:
+        Q = Q_printed(*y.values())
+        m = minors(Q)
+    return ca.Function(f"sylvester_{which}", list(y.values()), [Q, m], list(_NAMES), ["Q", "minors"])

@@ -19,8 +19,9 @@ argument's RMS along the start run.  The final gains are always re-evaluated on 
 plant (:func:`exact_cost`).
 
 For DAB-SMC the leading principal minors of the derived Q (:mod:`pneucas.lyapunov.sylvester`),
-normalized as ``m1/Q11``, ``m2/(Q11 Q22)``, ``m3/(Q11 Q22 Q33)`` (scale-free, in (0, 1] for a
-positive definite Q), are constrained to ``>= sylvester_margin``.
+normalized by their values without the sliding surface, ``m1/k1``, ``m2/(k1 k2)``,
+``m3/(k1 k2 k3)`` (scale-free; 1 for Gamma1 = Gamma2 = 0 up to the tiny ``a^2/(4 k2 k3)``), are
+constrained to ``>= sylvester_margin``: the surface may shrink det Q to that fraction, no less.
 """
 
 from __future__ import annotations
@@ -141,8 +142,9 @@ def cost_function(spec: TuningSpec):
     con = None
     if spec.controller == "dabsmc":
         gv = dict(zip(d_gains, ca.vertsplit(g_vec)))
-        Q, m = sylvester("derived")(gv["k1"], gv["k2"], gv["k3"], gv["Gamma1"], gv["Gamma2"], nominal.A, nominal.M)
-        normalized = ca.vertcat(m[0] / Q[0, 0], m[1] / (Q[0, 0] * Q[1, 1]), m[2] / (Q[0, 0] * Q[1, 1] * Q[2, 2]))
+        _, m = sylvester("derived")(gv["k1"], gv["k2"], gv["k3"], gv["Gamma1"], gv["Gamma2"], nominal.A, nominal.M)
+        k1, k2, k3 = gv["k1"], gv["k2"], gv["k3"]
+        normalized = ca.vertcat(m[0] / k1, m[1] / (k1 * k2), m[2] / (k1 * k2 * k3))
         con = ca.Function("sylvester_normalized", [theta], [normalized], ["theta"], ["minors"])
     return J, theta0, lbx, ubx, con
 
@@ -187,11 +189,11 @@ class _Progress(ca.Callback):
     def _record(self, arg):
         f = float(np.exp(float(arg[ca.nlpsol_out().index("f")]))) * self.scale
         g = np.asarray(arg[ca.nlpsol_out().index("g")]).ravel()
-        viol = float(np.max(np.maximum(self.margin - g, 0.0))) if g.size else 0.0
+        viol = float(np.max(np.maximum(self.margin - g, 0.0))) if g.size else 0.0  # IPOPT relaxes by 1e-8
         x = np.asarray(arg[0]).ravel().copy()
         elapsed = time.perf_counter() - self.t0
         self.history.append((self.k, f, viol, elapsed))
-        if viol <= 1e-9 and (self.best is None or f < self.best[1]):
+        if viol <= 1e-7 and (self.best is None or f < self.best[1]):
             self.best = (x, f)
         self.report(f"iter {self.k:3d}  cost {f:.6e}  constraint violation {viol:.1e}  elapsed {elapsed:7.1f} s")
         self.k += 1

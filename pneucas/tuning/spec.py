@@ -102,6 +102,24 @@ def _num(where, value, positive=True):
     return float(value)
 
 
+def _check_ipopt(options: dict) -> None:
+    """Reject unknown or ill-typed IPOPT options now, not after the cost is built."""
+    import casadi as ca
+
+    x = ca.SX.sym("x")
+    try:
+        solver = ca.nlpsol("check", "ipopt", {"x": x, "f": x**2},
+                           {"print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+                            **{f"ipopt.{k}": v for k, v in options.items()}})
+        solver(x0=1.0)
+    except RuntimeError as exc:
+        first = next((ln for ln in str(exc).splitlines() if "ipopt" in ln.lower() or "option" in ln.lower()), str(exc))
+        raise SpecError(f"solver.ipopt: IPOPT rejects the options {sorted(options)} ({first.strip()[:160]})") from None
+    if not solver.stats()["success"]:
+        bad = solver.stats()["return_status"]
+        raise SpecError(f"solver.ipopt: IPOPT rejects the options {sorted(options)} ({bad})")
+
+
 def load_spec(path: str | Path) -> TuningSpec:
     """Read and validate a tuning specification file."""
     path = Path(path)
@@ -121,6 +139,9 @@ def _from_dict(data: dict, path: Path) -> TuningSpec:
     unknown = sorted(set(data) - _TOP)
     if unknown:
         raise SpecError(f"unknown key(s) {', '.join(unknown)}")
+    for section in ("tune", "weights", "smoothing", "constraints", "solver"):
+        if section in data and not isinstance(data[section], dict):
+            raise SpecError(f"{section}: must be a table ([{section}]), got {data[section]!r}")
     controller = data.get("controller")
     if not isinstance(controller, str):
         raise SpecError("controller: missing (e.g. controller = \"dabsmc\")")
@@ -136,7 +157,10 @@ def _from_dict(data: dict, path: Path) -> TuningSpec:
     if not isinstance(base, str):
         raise SpecError(f"base_gains: must be a shipped set name or a file path, got {base!r}")
     candidate = (path.parent / base) if not Path(base).is_absolute() else Path(base)
-    gains = load_gains(candidate, controller) if candidate.suffix == ".toml" else shipped(controller, base)
+    try:
+        gains = load_gains(candidate, controller) if candidate.suffix == ".toml" else shipped(controller, base)
+    except GainError as exc:
+        raise SpecError(f"base_gains: {exc}") from None
     refs = data.get("references", ["ramp"])
     if not isinstance(refs, list) or not refs or any(r not in REFERENCES for r in refs):
         raise SpecError(f"references: must be a non-empty list of {', '.join(REFERENCES)}, got {refs!r}")
@@ -194,6 +218,9 @@ def _from_dict(data: dict, path: Path) -> TuningSpec:
         raise SpecError(f"solver.{sorted(solver)[0]}: unknown key (expected max_iter, [solver.ipopt])")
     if isinstance(max_iter, bool) or not isinstance(max_iter, int) or max_iter < 1:
         raise SpecError(f"solver.max_iter: must be a positive integer, got {max_iter!r}")
+    if not isinstance(ipopt, dict):
+        raise SpecError(f"solver.ipopt: must be a table ([solver.ipopt]), got {ipopt!r}")
+    _check_ipopt(ipopt)
     horizon, dt = _num("horizon", data.get("horizon", 8.0)), _num("dt", data.get("dt", 1e-3))
     if abs(round(horizon / dt) * dt - horizon) > 1e-9 * horizon:
         raise SpecError(f"horizon: {horizon!r} s is not a whole number of steps dt = {dt!r} s")

@@ -1,0 +1,208 @@
+"""IPOPT with exact derivatives vs derivative-free and finite-difference baselines, same cost.
+
+One spec (a reduced copy of ``tuning/backstepping.toml``: horizon 2 s by default, the same
+bounds, weights, smoothing and both scenarios), one smoothed cost ``J(theta)`` from
+:func:`pneucas.tuning.engine.cost_function` (log gains), one start (the spec's base gains),
+minimized by
+
+(a) IPOPT through :func:`pneucas.tuning.engine.minimize` (exact reverse-mode gradient,
+    L-BFGS Hessian, the spec's ``max_iter`` and ``[solver.ipopt]`` options),
+(b) scipy Nelder-Mead on ``J`` with the same log-bounds (capped at ``--maxfev`` evaluations),
+(c) scipy L-BFGS-B on ``J`` with a finite-difference gradient (scipy's 2-point default) and the
+    same log-bounds (capped at ``--maxfev`` evaluations).
+
+Simulations counted: every evaluation of ``J`` is one simulation of all runs (references x
+scenarios) over the horizon; for IPOPT a gradient evaluation (one forward + one adjoint sweep)
+is counted separately, and IPOPT's counts are read from the solver's own statistics (the
+``casadi.nlpsol`` that ``minimize`` creates is recorded, nothing else is changed).
+
+Reported: wall time, simulations, final smoothed cost (and the exact-plant cost of the final
+gains), the ratios vs IPOPT, and the time each method needed to first reach the other's final
+cost.  Target: IPOPT reaches an equal or lower cost in at most a tenth of the baseline's wall
+time.  Timing depends on the machine and its load: compare ratios.
+
+Run: python bench/bench_tuning_baselines.py [--horizon 2.0] [--maxfev 300]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import tempfile
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+from scipy.optimize import minimize as scipy_minimize
+
+from pneucas.tuning import engine
+from pneucas.tuning.spec import load_spec
+
+ROOT = Path(__file__).resolve().parents[1]
+SOURCE = ROOT / "tuning" / "backstepping.toml"
+
+
+def reduced_spec(horizon: float, folder: Path):
+    """A copy of tuning/backstepping.toml with a shorter horizon, written to ``folder``."""
+    text = SOURCE.read_text(encoding="utf-8")
+    text, n = re.subn(r"(?m)^horizon\s*=.*$", f"horizon = {horizon!r}", text)
+    assert n == 1, "tuning/backstepping.toml: no horizon line"
+    path = folder / "backstepping_bench.toml"
+    path.write_text(text, encoding="utf-8")
+    return load_spec(path)
+
+
+class Counted:
+    """``J`` as a Python function of a NumPy vector, counting calls and keeping a trace."""
+
+    def __init__(self, J):
+        self.J, self.calls, self.trace, self.t0 = J, 0, [], None
+
+    def __call__(self, x):
+        f = float(self.J(np.asarray(x, dtype=float)))
+        self.calls += 1
+        self.trace.append((time.perf_counter() - self.t0, f if np.isfinite(f) else np.inf))
+        return f if np.isfinite(f) else 1e300
+
+
+def first_time_to_reach(trace, level):
+    """Earliest elapsed time at which the trace's running minimum is <= level (None if never)."""
+    best = np.inf
+    for t, f in trace:
+        best = min(best, f)
+        if best <= level:
+            return t
+    return None
+
+
+def central_difference(J, x, h):
+    out = np.zeros(len(x))
+    for i in range(len(x)):
+        e = np.zeros(len(x))
+        e[i] = h
+        out[i] = (float(J(x + e)) - float(J(x - e))) / (2 * h)
+    return out
+
+
+def run_ipopt(spec, J, theta0, lbx, ubx):
+    solvers = []
+    original = ca.nlpsol
+
+    def recording_nlpsol(*args, **kwargs):
+        s = original(*args, **kwargs)
+        solvers.append(s)
+        return s
+
+    stamps = []
+    engine.ca.nlpsol = recording_nlpsol  # engine uses `casadi.nlpsol`; record the solver object
+    try:
+        t0 = time.perf_counter()
+        m = engine.minimize(J, theta0, lbx, ubx, None, spec.sylvester_margin, spec.max_iter, spec.ipopt,
+                            progress=lambda line: stamps.append(time.perf_counter() - t0))
+        wall = time.perf_counter() - t0
+    finally:
+        engine.ca.nlpsol = original
+    stats = solvers[-1].stats()
+    n_f = int(stats.get("n_call_nlp_f", 0)) + 1  # + the J(theta0) that minimize evaluates itself
+    n_g = int(stats.get("n_call_nlp_grad_f", 0))
+    trace = [(t, h[1]) for t, h in zip(stamps, m.history)]
+    split = {k: float(stats.get(f"t_wall_{k}", 0.0)) for k in ("nlp_f", "nlp_grad_f", "total")}
+    return {"name": "IPOPT (exact gradient)", "x": m.x, "wall": wall, "f_evals": n_f, "g_evals": n_g,
+            "status": m.status, "iterations": m.iterations, "trace": trace, "split": split}
+
+
+def run_scipy(name, method, J, theta0, lbx, ubx, maxfev):
+    counted = Counted(J)
+    bounds = list(zip(lbx, ubx))
+    opts = {"maxfev": maxfev, "xatol": 1e-6, "fatol": 0.0} if method == "Nelder-Mead" else \
+        {"maxfun": maxfev, "maxiter": maxfev, "ftol": 1e-12, "gtol": 1e-12}
+    counted.t0 = time.perf_counter()
+    res = scipy_minimize(counted, np.asarray(theta0, dtype=float), method=method, bounds=bounds, options=opts)
+    wall = time.perf_counter() - counted.t0
+    return {"name": name, "x": np.asarray(res.x), "wall": wall, "f_evals": counted.calls, "g_evals": 0,
+            "status": str(res.message), "iterations": int(getattr(res, "nit", -1)), "trace": counted.trace}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--horizon", type=float, default=2.0, help="simulated horizon per run, s (default 2)")
+    ap.add_argument("--maxfev", type=int, default=300, help="cost evaluations allowed to each scipy method")
+    args = ap.parse_args()
+
+    with tempfile.TemporaryDirectory() as tmp:
+        spec = reduced_spec(args.horizon, Path(tmp))
+        t0 = time.perf_counter()
+        J, theta0, lbx, ubx, _ = engine.cost_function(spec)
+        build = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        J0 = float(J(theta0))
+        one = time.perf_counter() - t0
+        grad = J.factory("grad", ["theta"], ["grad:J:theta"])
+        grad(theta0)  # build the derivative once for the timing below
+        t0 = time.perf_counter()
+        grad(theta0)
+        one_grad = time.perf_counter() - t0
+
+        print(f"spec: {SOURCE.relative_to(ROOT)} with horizon {spec.horizon} s: {spec.controller}, "
+              f"tuned {', '.join(spec.bounds)}, {len(spec.references) * len(spec.scenarios)} runs per simulation, "
+              f"start {spec.base.label!r}, weights {spec.weights}, delta {spec.delta}, IPOPT {spec.ipopt}, "
+              f"max_iter {spec.max_iter}")
+        print(f"cost build {build:.2f} s; one simulation (J) {one:.3f} s; one exact gradient {one_grad:.3f} s "
+              f"({one_grad / one:.1f} simulations); start cost {J0:.6e}; load average "
+              f"{', '.join(f'{v:.2f}' for v in os.getloadavg())}")
+
+        results = [run_ipopt(spec, J, theta0, lbx, ubx)]
+        results.append(run_scipy("scipy Nelder-Mead", "Nelder-Mead", J, theta0, lbx, ubx, args.maxfev))
+        results.append(run_scipy("scipy L-BFGS-B (FD gradient)", "L-BFGS-B", J, theta0, lbx, ubx, args.maxfev))
+        for r in results:
+            r["final"] = float(J(r["x"]))
+            g = np.asarray(grad(r["x"])).ravel()
+            r["grad_check"] = [np.linalg.norm(central_difference(J, r["x"], h) - g) / np.linalg.norm(g)
+                               for h in (1e-3, 1e-4, 1e-6)]
+            tuned = {k: float(np.exp(v)) for k, v in zip(spec.bounds, r["x"])}
+            r["exact"] = engine.exact_cost(spec, spec.base.replace(**tuned))
+
+    ip = results[0]
+    print()
+    head = (f"{'method':30s} {'wall [s]':>9s} {'sims (J)':>9s} {'grads':>6s} {'final cost':>13s} {'exact-plant':>13s} "
+            f"{'wall/IPOPT':>10s} {'sims/IPOPT':>10s} {'cost/IPOPT':>10s}  status")
+    print(head)
+    print("-" * len(head))
+    ip_sims = ip["f_evals"] + ip["g_evals"]
+    for r in results:
+        sims = r["f_evals"] + r["g_evals"]
+        print(f"{r['name']:30s} {r['wall']:9.2f} {r['f_evals']:9d} {r['g_evals']:6d} {r['final']:13.6e} {r['exact']:13.6e} "
+              f"{r['wall'] / ip['wall']:10.2f} {sims / ip_sims:10.2f} {r['final'] / ip['final']:10.6f}  {r['status']}")
+    sp = ip["split"]
+    print(f"(IPOPT: {ip['iterations']} iterations; 'sims/IPOPT' counts an exact gradient as one simulation; of its "
+          f"{ip['wall']:.1f} s, {sp['nlp_f']:.1f} s in cost evaluations, {sp['nlp_grad_f']:.1f} s in gradients "
+          f"({sp['nlp_grad_f'] / max(ip['g_evals'], 1):.2f} s each, including building the derivative once), "
+          f"{ip['wall'] - sp['nlp_f'] - sp['nlp_grad_f']:.1f} s elsewhere)")
+    print("gains: " + "; ".join(f"{r['name'].split(' (')[0]}: " + ", ".join(f"{k} = {np.exp(v):.5g}" for k, v in
+                                                                         zip(spec.bounds, r["x"])) for r in results))
+    print("local smoothness at the final points: |central FD - exact gradient| / |exact gradient| for log-gain "
+          "steps h = 1e-3, 1e-4, 1e-6 (small: the cost is smooth at that scale)")
+    for r in results:
+        print(f"  {r['name']:30s} " + "  ".join(f"h={h:g}: {v:.2g}" for h, v in zip((1e-3, 1e-4, 1e-6), r["grad_check"])))
+    print()
+    met_all = True
+    for r in results[1:]:
+        t_ip = first_time_to_reach(ip["trace"], r["final"])
+        t_base = first_time_to_reach(r["trace"], ip["final"])
+        lower = ip["final"] <= r["final"] * (1 + 1e-9)
+        reach = "never" if t_ip is None else f"{t_ip:.2f} s"
+        base_reach = "never" if t_base is None else f"{t_base:.2f} s"
+        met = lower and ip["wall"] <= r["wall"] / 10
+        met_all &= met
+        print(f"vs {r['name']}: IPOPT final cost {'<=' if lower else '>'} baseline's "
+              f"({ip['final']:.6e} vs {r['final']:.6e}); IPOPT wall {ip['wall']:.2f} s vs {r['wall']:.2f} s "
+              f"(1/{r['wall'] / ip['wall']:.1f}); IPOPT first reached the baseline's final cost at {reach}, the baseline "
+              f"reached IPOPT's at {base_reach} -> target {'MET' if met else 'NOT met'}")
+    print(f"target (IPOPT equal or lower cost in <= 1/10 of the wall time of each baseline): "
+          f"{'MET' if met_all else 'NOT met'}")
+
+
+if __name__ == "__main__":
+    main()
