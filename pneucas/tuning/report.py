@@ -20,10 +20,10 @@ __all__ = ["metrics", "held_out", "parameter_draws", "write_report", "before_aft
 
 
 def metrics(res) -> dict:
-    """RMS and max |e| after the first second (mm), RMS u (V)."""
+    """RMS and max |e| after the first second (mm), RMS u (V), RMS du/dt (V/s)."""
     late = res.t >= 1.0
     return {"rms_e_mm": float(np.sqrt(np.mean(res.e[late] ** 2)) * 1e3), "max_e_mm": float(np.abs(res.e[late]).max() * 1e3),
-            "rms_u_V": float(np.sqrt(np.mean(res.u**2)))}
+            "rms_u_V": float(np.sqrt(np.mean(res.u**2))), "rms_du_Vps": float(np.sqrt(np.mean((np.diff(res.u) / np.diff(res.t)) ** 2)))}
 
 
 def parameter_draws(n: int, seed: int = 2026) -> list[Params]:
@@ -65,7 +65,8 @@ def held_out(spec: TuningSpec, sets: dict[str, Gains], draws: int = 100, duratio
                 m = metrics(simulate_closed_loop(spec.controller, ref, g, None, spec.friction, spec.compensation,
                                                  spec.observer, duration, spec.dt))
             except Exception as exc:  # a diverging set is a result, not a crash
-                m = {"rms_e_mm": float("inf"), "max_e_mm": float("inf"), "rms_u_V": float("nan"), "error": str(exc)}
+                m = {"rms_e_mm": float("inf"), "max_e_mm": float("inf"), "rms_u_V": float("nan"),
+                     "rms_du_Vps": float("nan"), "error": str(exc)}
             rows.append({"case": f"{ref}, nominal plant" + (" (held out)" if ref in others else " (tuned on)"), "set": name, **m})
     if draws:
         ps = parameter_draws(draws)
@@ -74,7 +75,7 @@ def held_out(spec: TuningSpec, sets: dict[str, Gains], draws: int = 100, duratio
                 rms = _draw_rms(spec, g, ref, ps, duration)
                 rows.append({"case": f"{ref}, {draws} parameter draws (held out): median / 90th pct RMS e", "set": name,
                              "rms_e_mm": float(np.median(rms)), "max_e_mm": float(np.percentile(rms, 90)),
-                             "rms_u_V": float("nan")})
+                             "rms_u_V": float("nan"), "rms_du_Vps": float("nan")})
     return rows
 
 
@@ -85,13 +86,17 @@ def write_report(path, spec: TuningSpec, result, rows: list[dict], figure_path=N
     lines = [f"# Tuning report: {spec.controller} ({spec.source})", "",
              f"- IPOPT: {result.status}, {result.iterations} iterations, wall time {result.wall_time:.1f} s",
              f"- smoothed cost: start {result.cost_start:.6e}, final {result.cost_final:.6e}",
-             f"- exact-plant cost: start {result.exact_start:.6e}, final {result.exact_final:.6e}",
+             f"- exact-plant cost: start {result.exact_start:.6e}, final {result.exact_final:.6e} "
+             f"({'lower' if result.exact_final < result.exact_start else 'HIGHER'} by "
+             f"{abs(result.exact_final / result.exact_start - 1) * 100:.1f} %: the smoothed optimum "
+             f"{'carries over' if result.exact_final < result.exact_start else 'does not carry over'} to the exact plant)",
              f"- tuned gains: " + ", ".join(f"{k} = {result.gains.values[k]:.6g}" for k in spec.bounds),
              f"- start gains ({spec.base.label}): " + ", ".join(f"{k} = {spec.base.values[k]:.6g}" for k in spec.bounds),
              "", "## Exact plant, before/after and held-out cases (RMS and max |e| after 1 s)", "",
-             "| case | gain set | RMS e [mm] | max \\|e\\| [mm] | RMS u [V] |", "|---|---|---|---|---|"]
+             "| case | gain set | RMS e [mm] | max \\|e\\| [mm] | RMS u [V] | RMS du/dt [V/s] |", "|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['case']} | {r['set']} | {r['rms_e_mm']:.4g} | {r['max_e_mm']:.4g} | {r['rms_u_V']:.3g} |")
+        lines.append(f"| {r['case']} | {r['set']} | {r['rms_e_mm']:.4g} | {r['max_e_mm']:.4g} | {r['rms_u_V']:.3g} "
+                     f"| {r['rms_du_Vps']:.3g} |")
     verdicts = []
     for case in dict.fromkeys(r["case"] for r in rows if "held out" in r["case"]):
         by = {r["set"]: r["rms_e_mm"] for r in rows if r["case"] == case}
