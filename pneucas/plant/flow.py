@@ -9,8 +9,8 @@ value), so no branch is evaluated in vain and the flow is C^1 across ``P_cr``.
 The switching rule (2.3) only selects which two pressures face each other; the nozzle is then
 evaluated once per chamber.  If the downstream pressure exceeds the upstream one the flow
 reverses, ``psi(P_u, P_d) = -psi(P_d, P_u)`` (SPEC §1), so the map is odd in the pressure
-pair and zero at equal pressures.  Pressures are floored at 0 and the ratio clipped to
-``[P_cr, 1]``, so no argument of a power is ever negative: no NaN anywhere in state space.
+pair and zero at equal pressures.  The upstream pressure is floored at 0 and the ratio clipped
+to ``[P_cr, 1]``, so no argument of a power is ever negative: no NaN anywhere in state space.
 
 References
 ----------
@@ -37,11 +37,13 @@ def nozzle_flux(P_a, P_b, C_d, T, R, r):
     subsonic: ``C_d P_u/sqrt(T) sqrt(2r/(R(r-1)) (q^(2/r) - q^((r+1)/r)))``, ``q = P_d/P_u``.
     """
     P_u = ca.fmax(ca.fmax(P_a, P_b), 0.0)
-    P_d = ca.fmax(ca.fmin(P_a, P_b), 0.0)
+    P_d = ca.fmin(P_a, P_b)  # P_d < 0 gives q < 0, clipped to P_cr below: as if floored at 0
     P_cr = critical_ratio(r)
     q = ca.fmin(ca.fmax(P_d / ca.fmax(P_u, 1e-300), P_cr), 1.0)
     q_2r = q ** (2.0 / r)
-    flux = C_d * P_u / ca.sqrt(T) * ca.sqrt(2.0 * r / (R * (r - 1.0)) * ca.fmax(q_2r - q_2r * q ** ((r - 1.0) / r), 0.0))
+    # q in [P_cr, 1] makes q^((r-1)/r) <= 1, so the bracket is >= 0 in floating point too
+    # (monotone rounding): no floor needed, and none of these simplifications changes a bit.
+    flux = C_d * P_u / ca.sqrt(T) * ca.sqrt(2.0 * r / (R * (r - 1.0)) * (q_2r - q_2r * q ** ((r - 1.0) / r)))
     return ca.sign(P_a - P_b) * flux
 
 
