@@ -20,12 +20,12 @@ Errors are :class:`GainError` (a ``ValueError``) with one line naming the field.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from ._toml import read_toml
 from .controllers import design
 
 __all__ = ["Gains", "GainError", "load_gains", "save_gains", "shipped", "SHIPPED_DIR", "OPTIONS", "OBSERVER_DEFAULTS"]
@@ -148,18 +148,7 @@ def _number(where, value, positive=False, nonnegative=False):
 def load_gains(path: str | Path, controller: str | None = None) -> Gains:
     """Read a gain TOML file; if ``controller`` is given the file must be for it."""
     path = Path(path)
-    # as params.load: TOML is UTF-8 whatever the locale; a non-UTF-8 byte or an integer beyond
-    # Python's digit limit (a ValueError, not a TOMLDecodeError) gave a message without the file
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise GainError(f"{path}: cannot read gain file ({exc.strerror or exc})") from exc
-    except UnicodeDecodeError as exc:
-        raise GainError(f"{path}: cannot read gain file (not UTF-8 text: byte {exc.start})") from exc
-    try:
-        data = tomllib.loads(text)
-    except ValueError as exc:  # TOMLDecodeError, or an integer beyond the digit limit
-        raise GainError(f"{path}: invalid TOML ({exc})") from exc
+    data = read_toml(path, "gain file", GainError)
     unknown = sorted(set(data) - {"controller", "label", "gains", "options", "initial", "observer"})
     if unknown:
         raise GainError(f"{path}: unknown key(s) {', '.join(unknown)}")

@@ -19,13 +19,14 @@ import dataclasses
 import functools
 import math
 import numbers
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
 
 import casadi as ca
 import numpy as np
+
+from ._toml import read_toml
 
 __all__ = ["Params", "ParameterError", "load", "save", "symbolic", "CANONICAL_PATH"]
 
@@ -217,17 +218,7 @@ def load(path: str | Path) -> Params:
         Unreadable file, TOML syntax error, unknown key, wrong type, or a failed validity rule;
         the message is one line naming the file or the field.
     """
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")  # TOML is UTF-8 whatever the locale
-    except OSError as exc:
-        raise ParameterError(f"{path}: cannot read parameter file ({exc.strerror or exc})") from exc
-    except UnicodeDecodeError as exc:
-        raise ParameterError(f"{path}: cannot read parameter file (not UTF-8 text: byte {exc.start})") from exc
-    try:
-        data = tomllib.loads(text)
-    except ValueError as exc:  # TOMLDecodeError, or e.g. an integer beyond Python's digit limit
-        raise ParameterError(f"{path}: invalid TOML ({exc})") from exc
+    data = read_toml(path, "parameter file", ParameterError)
     return Params.from_dict(data, source=str(path))
 
 

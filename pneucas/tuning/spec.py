@@ -37,10 +37,10 @@ Errors are :class:`SpecError` (a ``ValueError``), one line naming the field.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .._toml import read_toml
 from ..closedloop import OBSERVERS
 from ..controllers import design
 from ..gains import GainError, Gains, load_gains, shipped
@@ -123,12 +123,7 @@ def _check_ipopt(options: dict) -> None:
 def load_spec(path: str | Path) -> TuningSpec:
     """Read and validate a tuning specification file."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise SpecError(f"{path}: cannot read tuning spec ({exc.strerror or exc})") from exc
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise SpecError(f"{path}: invalid TOML ({exc})") from exc
+    data = read_toml(path, "tuning spec", SpecError)
     try:
         return _from_dict(data, path)
     except (SpecError, GainError) as exc:
