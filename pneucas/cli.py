@@ -133,7 +133,7 @@ def _cmd_tune(args) -> None:
         folder.mkdir(parents=True, exist_ok=True)
         sets = {"thesis": shipped(spec.controller), "start": spec.base, "tuned": result.gains}
         rows = held_out(spec, sets, draws=args.draws)
-        before_after_figure(spec, sets, folder / "before_after.png")
+        before_after_figure(spec, {"start": spec.base, "tuned": result.gains}, folder / "before_after.png")
         write_report(folder / "report.md", spec, result, rows, folder / "before_after.png")
         print(f"wrote {folder / 'report.md'}")
 

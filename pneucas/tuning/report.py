@@ -111,7 +111,8 @@ def write_report(path, spec: TuningSpec, result, rows: list[dict], figure_path=N
 
 
 def before_after_figure(spec: TuningSpec, sets: dict[str, Gains], path, duration: float = 20.0) -> None:
-    """Position error of every gain set on every reference (exact plant), one panel per reference."""
+    """Position error of the given gain sets (start and tuned) on every reference (exact plant),
+    one panel per reference."""
     from ..plotting import plt, save_figure
 
     fig, axes = plt.subplots(len(REFERENCES), 1, figsize=(8, 3 * len(REFERENCES)), sharex=True, squeeze=False)
