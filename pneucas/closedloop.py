@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import casadi as ca
 import numpy as np
@@ -152,6 +153,4 @@ def _build(controller, trajectory, friction, compensation, observer, opts, alpha
 
 
 def _namespace(names, vec):
-    from types import SimpleNamespace
-
     return SimpleNamespace(**{n: vec[i] for i, n in enumerate(names)})

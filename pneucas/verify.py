@@ -14,6 +14,7 @@ import time
 import casadi as ca
 import numpy as np
 
+from .controllers.base import Measurement, pneumatic_terms
 from .gains import Gains, shipped
 from .lyapunov.check import BOX, Claim, Verdict, decide, sample
 from .lyapunov.claims import backstepping_claims, cascade_claims, dabsmc_claims, dabsmc_errors, smc_claims
@@ -42,8 +43,6 @@ def _decide_all(f, claims, gains, params, n, seed):
 def _with_control(f, expr, c):
     """``d expr/dt`` with ``P_Delta' = p + c`` imposed (``expr`` depends on P1 - P2 only)."""
     i1, i2 = f.names.index("P1"), f.names.index("P2")
-    from .controllers.base import Measurement, pneumatic_terms
-
     y = f.sym
     m = Measurement(y.x_p, y.v_p, f.signals["a_true"], y.P1, y.P2, (y.x_d, y.xd1, y.xd2, y.xd3))
     S_dot = ca.vertcat(*[f.S_dot[i] for i in range(f.S.shape[0])])
@@ -65,8 +64,6 @@ def _law_comparisons(controller, f, gains, params, n, seed):
             wrt[k] = getattr(y, k)
     a, F, F_hat = f.signals["a_true"], f.signals["F_f"], f.signals["F_f_hat"]
     e1, e1_d = y.x_p - y.x_d, y.v_p - y.xd1
-    from .controllers.base import Measurement, pneumatic_terms
-
     m = Measurement(y.x_p, y.v_p, a, y.P1, y.P2, (y.x_d, y.xd1, y.xd2, y.xd3))
     p_hat = pneumatic_terms(m, y)[0]
     out = []
@@ -221,7 +218,6 @@ def neglected_along_run(f, gains: Gains, params: Params, trajectory: str = "ramp
     n = res.t.size
     ng, v3 = (np.abs(np.asarray(x)).ravel() for x in fun.map(n)(S, np.zeros((1, n)), gains.vector()[:, None],
                                                                  params.vector()[:, None]))
-    rest = np.abs(v3 - ng * np.sign(v3))
     return {"trajectory": trajectory, "gains": gains.label, "max_abs_neglected": float(ng.max()),
             "median_abs_neglected": float(np.median(ng)), "max_abs_Vdot3": float(v3.max()),
             "median_ratio_neglected_to_Vdot3": float(np.median(ng / (np.abs(v3) + 1e-300)))}

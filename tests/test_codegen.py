@@ -35,7 +35,6 @@ import pytest
 from pneucas import Params
 from pneucas.codegen import build, generate, make_export, op_counts
 from pneucas.codegen import toolchain
-from pneucas.gains import shipped
 from pneucas.simulate import simulate_closed_loop, simulate_open_loop
 
 HERE = Path(__file__).parent

@@ -12,7 +12,6 @@ written from those equations, not from the CasADi code: the nozzle flux is the S
 from __future__ import annotations
 
 import math
-from types import SimpleNamespace
 
 import casadi as ca
 import numpy as np

@@ -90,7 +90,7 @@ def write_report(path, spec: TuningSpec, result, rows: list[dict], figure_path=N
              f"({'lower' if result.exact_final < result.exact_start else 'HIGHER'} by "
              f"{abs(result.exact_final / result.exact_start - 1) * 100:.1f} %: the smoothed optimum "
              f"{'carries over' if result.exact_final < result.exact_start else 'does not carry over'} to the exact plant)",
-             f"- tuned gains: " + ", ".join(f"{k} = {result.gains.values[k]:.6g}" for k in spec.bounds),
+             "- tuned gains: " + ", ".join(f"{k} = {result.gains.values[k]:.6g}" for k in spec.bounds),
              f"- start gains ({spec.base.label}): " + ", ".join(f"{k} = {spec.base.values[k]:.6g}" for k in spec.bounds),
              "", "## Exact plant, before/after and held-out cases (RMS and max |e| after 1 s)", "",
              "| case | gain set | RMS e [mm] | max \\|e\\| [mm] | RMS u [V] | RMS du/dt [V/s] |", "|---|---|---|---|---|---|"]
