@@ -113,7 +113,7 @@ def _cmd_verify(args) -> None:
 
 
 def _cmd_tune(args) -> None:
-    from .gains import save_gains, shipped
+    from .gains import GainError, save_gains, shipped
     from .tuning.engine import tune
     from .tuning.report import before_after_figure, held_out, write_report
     from .tuning.spec import load_spec
@@ -131,7 +131,12 @@ def _cmd_tune(args) -> None:
     if args.report is not None:
         folder = Path(args.report)
         folder.mkdir(parents=True, exist_ok=True)
-        sets = {"thesis": shipped(spec.controller), "start": spec.base, "tuned": result.gains}
+        sets = {"thesis": shipped(spec.controller)}
+        try:
+            sets["hand"] = shipped(spec.controller, "hand")
+        except GainError:  # no hand-tuned set shipped for this controller
+            pass
+        sets |= {"start": spec.base, "tuned": result.gains}
         rows = held_out(spec, sets, draws=args.draws)
         before_after_figure(spec, {"start": spec.base, "tuned": result.gains}, folder / "before_after.png")
         write_report(folder / "report.md", spec, result, rows, folder / "before_after.png")
