@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import math
+import numbers
 import tomllib
 from pathlib import Path
 
-__all__ = ["read_toml"]
+__all__ = ["read_toml", "finite_real"]
 
 
 def read_toml(path: str | Path, what: str, error: type[Exception]) -> dict:
@@ -25,3 +27,18 @@ def read_toml(path: str | Path, what: str, error: type[Exception]) -> dict:
         return tomllib.loads(text)
     except ValueError as exc:  # TOMLDecodeError, or an integer beyond the digit limit
         raise error(f"{path}: invalid TOML ({exc})") from exc
+
+
+def finite_real(where: str, value, error: type[Exception]) -> float:
+    """``value`` as a float if it is a finite real number (booleans excluded), else ``error``
+    naming ``where``.  TOML integers are unbounded: one beyond float range is reported, not
+    raised as an ``OverflowError``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise error(f"{where}: must be a real number, got {type(value).__name__} {value!r}")
+    try:
+        finite = math.isfinite(value)
+    except OverflowError:
+        raise error(f"{where}: must be finite, got an integer too large for a float") from None
+    if not finite:
+        raise error(f"{where}: must be finite, got {value!r}")
+    return float(value)

@@ -133,7 +133,9 @@ def _cmd_tune(args) -> None:
         folder.mkdir(parents=True, exist_ok=True)
         sets = {"thesis": shipped(spec.controller)}
         try:
-            sets["hand"] = shipped(spec.controller, "hand")
+            hand = shipped(spec.controller, "hand")
+            if (hand.values, hand.options) != (spec.base.values, spec.base.options):  # else it is "start"
+                sets["hand"] = hand
         except GainError:  # no hand-tuned set shipped for this controller
             pass
         sets |= {"start": spec.base, "tuned": result.gains}

@@ -19,13 +19,12 @@ Errors are :class:`GainError` (a ``ValueError``) with one line naming the field.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ._toml import read_toml
+from ._toml import finite_real, read_toml
 from .controllers import design
 
 __all__ = ["Gains", "GainError", "load_gains", "save_gains", "shipped", "SHIPPED_DIR", "OPTIONS", "OBSERVER_DEFAULTS"]
@@ -131,14 +130,7 @@ def _design(name):
 
 
 def _number(where, value, positive=False, nonnegative=False):
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise GainError(f"{where}: must be a real number, got {type(value).__name__} {value!r}")
-    try:
-        finite = math.isfinite(value)
-    except OverflowError:  # an int beyond float range escaped as a traceback from the CLI
-        raise GainError(f"{where}: must be finite, got an integer too large for a float") from None
-    if not finite:
-        raise GainError(f"{where}: must be finite, got {value!r}")
+    finite_real(where, value, GainError)
     if positive and value <= 0:
         raise GainError(f"{where}: must be > 0, got {value!r}")
     if nonnegative and value < 0:

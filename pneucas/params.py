@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
-import numbers
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
@@ -26,7 +24,7 @@ from types import SimpleNamespace
 import casadi as ca
 import numpy as np
 
-from ._toml import read_toml
+from ._toml import finite_real, read_toml
 
 __all__ = ["Params", "ParameterError", "load", "save", "symbolic", "CANONICAL_PATH"]
 
@@ -188,14 +186,7 @@ def _canonical_values() -> tuple[tuple[str, float], ...]:
 
 def _check_value(f: dataclasses.Field, value) -> None:
     where = f"{f.metadata['section']}.{f.name}"
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise ParameterError(f"{where}: must be a real number, got {type(value).__name__} {value!r}")
-    try:
-        finite = math.isfinite(value)
-    except OverflowError:  # tomllib integers are unbounded
-        raise ParameterError(f"{where}: must be finite, got an integer too large for a float") from None
-    if not finite:
-        raise ParameterError(f"{where}: must be finite, got {value!r}")
+    finite_real(where, value, ParameterError)
     rule = f.metadata["rule"]
     bad = {
         "positive": (value <= 0, "must be > 0"),

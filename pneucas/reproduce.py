@@ -580,6 +580,12 @@ def _metric(rows, run_id, which="thesis", key="rms_e_after1s_mm"):
     return None
 
 
+def _claim(cid: str, text: str, verdicts: list[bool], parts: list[str]) -> dict:
+    """One claim record: holds if every evaluated case holds (None when none was run)."""
+    return {"id": cid, "claim": text, "holds": all(verdicts) if verdicts else None,
+            "detail": "; ".join(parts) or "not run"}
+
+
 def claims(rows: list[dict], which: str = "thesis", rel_tol: float = 0.25) -> list[dict]:
     """The chapter-6 conclusions checked against the summary rows of gain set ``which``.
 
@@ -601,8 +607,7 @@ def claims(rows: list[dict], which: str = "thesis", rel_tol: float = 0.25) -> li
             verdicts.append(ok)
             parts.append(f"{traj}/{cond}: SMC {v[0]:.3g}, cascade {v[1]:.3g}, backstepping {v[2]:.3g} mm "
                          f"({'holds' if ok else 'does not hold'})")
-    out.append({"id": "C1", "claim": "SMC performs better than cascade, cascade better than backstepping (§6.5)",
-                "holds": all(verdicts) if verdicts else None, "detail": "; ".join(parts) or "not run"})
+    out.append(_claim("C1", "SMC performs better than cascade, cascade better than backstepping (§6.5)", verdicts, parts))
     # C2: DAB-SMC (stage 3, adaptive) better than all (the classics with friction compensation)
     parts, verdicts = [], []
     for traj in ("ramp", "dsine"):
@@ -618,8 +623,7 @@ def claims(rows: list[dict], which: str = "thesis", rel_tol: float = 0.25) -> li
         verdicts.append(ok)
         parts.append(f"{traj}: DAB-SMC {d:.3g} mm (max {dmax:.3g}) vs best compensated classic {c_best} "
                      f"{best[c_best]:.3g} mm (max {cmax:.3g}) ({'holds' if ok else 'does not hold'})")
-    out.append({"id": "C2", "claim": "DAB-SMC performs better than all previous controllers (§6.5)",
-                "holds": all(verdicts) if verdicts else None, "detail": "; ".join(parts) or "not run"})
+    out.append(_claim("C2", "DAB-SMC performs better than all previous controllers (§6.5)", verdicts, parts))
     # C3: friction-estimate error within +-15 N (Fig. 6.38; stage 2, and stage 3)
     parts, verdicts = [], []
     for run in ("dabsmc-s2/ramp/comp", "dabsmc-s2/dsine/comp", "dabsmc/ramp/comp", "dabsmc/dsine/comp"):
@@ -631,8 +635,7 @@ def claims(rows: list[dict], which: str = "thesis", rel_tol: float = 0.25) -> li
         verdicts.append(ok)
         parts.append(f"{run}: {lo:.3g} .. {hi:.3g} N after 1 s ({lo0:.3g} .. {hi0:.3g} N whole run) "
                      f"({'holds' if ok else 'does not hold'})")
-    out.append({"id": "C3", "claim": "friction-estimate error within -15 N .. +15 N (Fig. 6.38)",
-                "holds": all(verdicts) if verdicts else None, "detail": "; ".join(parts) or "not run"})
+    out.append(_claim("C3", "friction-estimate error within -15 N .. +15 N (Fig. 6.38)", verdicts, parts))
     # C4: pressure observer changes performance little (verdict: stage 3 as in §6.4; the rest is evidence)
     parts, verdicts = [], []
     for traj in ("ramp", "dsine"):
@@ -651,9 +654,8 @@ def claims(rows: list[dict], which: str = "thesis", rel_tol: float = 0.25) -> li
                 verdicts.append(ok)
             parts.append(f"{traj}, {what}: RMS e {base:.3g} -> {v:.3g} mm ({r1:+.0%}), max abs e {basemax:.3g} -> "
                          f"{vmax:.3g} mm ({r2:+.0%}) ({'holds' if ok else 'does not hold'})")
-    out.append({"id": "C4", "claim": f"the pressure observer changes performance little (§6.4; here: RMS e and max "
-                                     f"abs e after 1 s within ±{rel_tol:.0%})",
-                "holds": all(verdicts) if verdicts else None, "detail": "; ".join(parts) or "not run"})
+    out.append(_claim("C4", f"the pressure observer changes performance little (§6.4; here: RMS e and max "
+                                     f"abs e after 1 s within ±{rel_tol:.0%})", verdicts, parts))
     # C5: friction compensation reduces the error (each controller, each trajectory)
     parts, verdicts = [], []
     for c, comp_run in (("smc", "comp"), ("cascade", "comp"), ("backstepping", "comp"), ("dabsmc-s2", "comp")):
@@ -665,8 +667,7 @@ def claims(rows: list[dict], which: str = "thesis", rel_tol: float = 0.25) -> li
             ok = cmp_ < unc
             verdicts.append(ok)
             parts.append(f"{c} {traj}: {unc:.3g} -> {cmp_:.3g} mm ({'holds' if ok else 'does not hold'})")
-    out.append({"id": "C5", "claim": "friction compensation reduces the tracking error (§6.2, §6.3; SMC 'almost halves' it)",
-                "holds": all(verdicts) if verdicts else None, "detail": "; ".join(parts) or "not run"})
+    out.append(_claim("C5", "friction compensation reduces the tracking error (§6.2, §6.3; SMC 'almost halves' it)", verdicts, parts))
     return out
 
 

@@ -289,6 +289,7 @@ BAD_SPECS = [
     ("bounds-not-a-list", _edit("[10.0, 5000.0]", "10.0"), "tune.k3"),
     ("bound-not-a-number", _edit("[10.0, 5000.0]", '["ten", 5000.0]'), "tune.k3[0]"),
     ("bound-nonpositive", _edit("[10.0, 5000.0]", "[0.0, 5000.0]"), "tune.k3[0]"),
+    ("bound-int-beyond-float", _edit("[10.0, 5000.0]", "[1" + "0" * 400 + ", 5000.0]"), "tune.k3[0]"),
     ("lower-above-upper", _edit("[10.0, 5000.0]", "[5000.0, 10.0]"), "tune.k3"),
     ("lower-equals-upper", _edit("[10.0, 5000.0]", "[200.0, 200.0]"), "tune.k3"),
     ("start-outside-bounds", _edit("[10.0, 5000.0]", "[300.0, 5000.0]"), "tune.k3"),

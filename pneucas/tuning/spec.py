@@ -36,11 +36,10 @@ Errors are :class:`SpecError` (a ``ValueError``), one line naming the field.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .._toml import read_toml
+from .._toml import finite_real, read_toml
 from ..closedloop import OBSERVERS
 from ..controllers import design
 from ..gains import GainError, Gains, load_gains, shipped
@@ -95,11 +94,10 @@ class TuningSpec:
 
 
 def _num(where, value, positive=True):
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise SpecError(f"{where}: must be a finite number, got {value!r}")
+    value = finite_real(where, value, SpecError)
     if positive and value <= 0:
         raise SpecError(f"{where}: must be > 0, got {value!r}")
-    return float(value)
+    return value
 
 
 def _check_ipopt(options: dict) -> None:
