@@ -1,6 +1,6 @@
 """IPOPT with exact derivatives vs derivative-free and finite-difference baselines, same cost.
 
-One spec (by default ``tuning/dabsmc.toml``, the DAB-SMC problem: 6 tuned gains, 3 scenarios,
+One spec (by default ``tuning/dabsmc.toml``, the DAB-SMC problem: 10 tuned gains, 2 references x 3 scenarios,
 its 6 s horizon, bounds, weights and smoothing; ``--spec``/``--horizon`` change it), one smoothed
 cost ``J(theta)`` from :func:`pneucas.tuning.engine.cost_function` (log gains) through the
 compiled C of :mod:`pneucas.tuning.compiled` — the same compiled simulation for all three
@@ -11,7 +11,10 @@ scipy methods cannot take), minimized by
     L-BFGS Hessian, the spec's ``max_iter`` and ``[solver.ipopt]`` options),
 (b) scipy Nelder-Mead on ``J`` with the same log-bounds (capped at ``--maxfev`` evaluations),
 (c) scipy L-BFGS-B on ``J`` with a finite-difference gradient (scipy's 2-point default) and the
-    same log-bounds (capped at ``--maxfev`` evaluations).
+    same log-bounds (capped at ``--maxfev`` evaluations),
+
+and, for reference (not a target: a different cost), (d) Nelder-Mead on the *exact-plant* cost,
+which a derivative-free method can search without smoothing — what ``pneucas tune``'s polish does.
 
 Simulations counted: every evaluation of ``J`` is one simulation of all runs (references x
 scenarios) over the horizon; for IPOPT a gradient evaluation (one forward + one adjoint sweep)
@@ -36,7 +39,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import re
 import sys
 import tempfile
 import time
@@ -47,24 +49,12 @@ import numpy as np
 from scipy.optimize import minimize as scipy_minimize
 
 from pneucas.tuning import engine
-from pneucas.tuning.spec import load_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
-from timing import Clock, Report, load_average  # noqa: E402
+from timing import Clock, Report, load_average, spec_with_horizon  # noqa: E402
 
 SOURCE = ROOT / "tuning" / "dabsmc.toml"
-
-
-def reduced_spec(source: Path, horizon: float | None, folder: Path):
-    """A copy of the spec ``source`` with the horizon ``horizon`` (if given), written to ``folder``."""
-    text = source.read_text(encoding="utf-8")
-    if horizon is not None:
-        text, n = re.subn(r"(?m)^horizon\s*=.*$", f"horizon = {horizon!r}", text)
-        assert n == 1, f"{source}: no horizon line"
-    path = folder / f"{source.stem}_bench.toml"
-    path.write_text(text, encoding="utf-8")
-    return load_spec(path)
 
 
 class Counted:
@@ -151,7 +141,7 @@ def main(argv=None) -> int:
     report = Report()
 
     with tempfile.TemporaryDirectory() as tmp:
-        spec = reduced_spec(args.spec, args.horizon, Path(tmp))
+        spec = spec_with_horizon(args.spec, args.horizon, Path(tmp))
         if args.quick:
             spec = dataclasses.replace(spec, max_iter=2)
         t0 = time.perf_counter()
@@ -176,6 +166,10 @@ def main(argv=None) -> int:
         results = [run_ipopt(spec, J, theta0, lbx, ubx)]
         results.append(run_scipy("scipy Nelder-Mead", "Nelder-Mead", J, theta0, lbx, ubx, args.maxfev))
         results.append(run_scipy("scipy L-BFGS-B (FD gradient)", "L-BFGS-B", J, theta0, lbx, ubx, args.maxfev))
+        # for reference, not a target: Nelder-Mead needs no smoothing, so it can search the exact plant
+        exact = engine.build_problem(spec, "compiled").exact
+        E0 = float(exact(theta0))
+        results.append(run_scipy("Nelder-Mead, exact plant", "Nelder-Mead", exact, theta0, lbx, ubx, args.maxfev))
         for r in results:
             r["final"] = float(J(r["x"]))
             g = np.asarray(grad(r["x"])).ravel()
@@ -210,7 +204,7 @@ def main(argv=None) -> int:
         print(f"  {r['name']:30s} " + "  ".join(f"h={h:g}: {v:.2g}" for h, v in zip((1e-3, 1e-4, 1e-6), r["grad_check"])))
     print()
     met_all = True
-    for r in results[1:]:
+    for r in results[1:3]:
         t_ip = first_time_to_reach(ip["trace"], r["final"])
         t_base = first_time_to_reach(r["trace"], ip["final"])
         lower = ip["final"] <= r["final"] * (1 + 1e-9)
@@ -230,11 +224,19 @@ def main(argv=None) -> int:
     print(f"time to Nelder-Mead's final cost {nm['final']:.6e}: IPOPT {'never' if t_ip is None else f'{t_ip:.2f} s'}, "
           f"Nelder-Mead {t_nm:.2f} s -> IPOPT {ratio:.1f}x sooner; target (>= 5x) "
           f"{'MET' if t_ip is not None and ratio >= 5 else 'NOT met'}")
+    ne = results[3]
+    t_ne = first_time_to_reach(ne["trace"], ip["exact"])
+    print(f"for reference (exact-plant cost, not the smoothed one IPOPT minimizes): Nelder-Mead on the exact plant "
+          f"ends at {ne['exact']:.6e} in {ne['wall']:.2f} s ({ne['f_evals']} simulations), and reached the exact cost of "
+          f"IPOPT's final gains ({ip['exact']:.6e}) at {'never' if t_ne is None else f'{t_ne:.2f} s'}; IPOPT took "
+          f"{ip['wall']:.2f} s")
     for r in results[1:]:
         report.ratio(f"{r['name'].split(' (')[0].replace(' ', '_')}/ipopt", (r["cpu"], r["wall"]), (ip["cpu"], ip["wall"]))
-    for r in results:
+    for r in results[:3]:
         report.check(f"final_cost[{r['name']}]", bool(np.isfinite(r["final"]) and r["final"] <= J0 * (1 + 1e-12)),
                      f"final smoothed cost {r['final']:.6e} vs start {J0:.6e}")
+    report.check(f"final_cost[{ne['name']}]", bool(np.isfinite(ne["exact"]) and ne["exact"] <= E0 * (1 + 1e-12)),
+                 f"final exact-plant cost {ne['exact']:.6e} vs start {E0:.6e}")
     return report.status
 
 

@@ -1,7 +1,7 @@
 """Cost of one tuning gradient, in simulations: VM vs compiled, reverse vs forward mode, serial
 vs threaded runs (the measurements behind the choices of :mod:`pneucas.tuning.compiled`).
 
-Problem: ``tuning/dabsmc.toml`` (DAB-SMC, 6 tuned gains of 10, 2 scenarios, 6 s at 1 ms; the
+Problem: ``tuning/dabsmc.toml`` (DAB-SMC, all 10 gains tuned, 3 scenarios per reference, 6 s at 1 ms; the
 horizon can be shortened with ``--horizon``).  For the smoothed cost of one run:
 
 - one simulation (the cost alone), VM and compiled;
@@ -9,8 +9,8 @@ horizon can be shortened with ``--horizon``).  For the smoothed cost of one run:
 - the gradient by forward mode (10 directional derivatives in one sweep) on the VM, and the
   size of the C source CasADi generates for it (not compiled: minutes at 6 s);
 
-and for both runs of the spec, the mapped cost and gradient with ``map(2, "serial")`` and
-``map(2, "thread", 2)``.  Every figure is the median of ``--repeat`` calls, wall and CPU time
+and for the runs of the spec's first reference (one per scenario), the mapped cost and gradient with ``map(m, "serial")`` and
+``map(m, "thread", 2)``.  Every figure is the median of ``--repeat`` calls, wall and CPU time
 (``time.process_time``, all threads of this process).  Compile times are reported apart.
 
 Run: python bench/bench_tuning_gradient.py [--horizon 6.0] [--repeat 5] [--quick]
@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import re
 import sys
 import tempfile
 import time
@@ -33,22 +32,12 @@ from pneucas.codegen.csource import casadi_sources
 from pneucas.tuning import engine
 from pneucas.tuning.compiled import run_costs
 from pneucas.tuning.smooth import argument_scales
-from pneucas.tuning.spec import load_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
-from timing import Report  # noqa: E402
+from timing import Report, spec_with_horizon  # noqa: E402
 
 SOURCE = ROOT / "tuning" / "dabsmc.toml"
-
-
-def spec_with_horizon(horizon: float, folder: Path):
-    """tuning/dabsmc.toml with another horizon, written to ``folder``."""
-    text, n = re.subn(r"(?m)^horizon\s*=.*$", f"horizon = {horizon!r}", SOURCE.read_text(encoding="utf-8"))
-    assert n == 1, "tuning/dabsmc.toml: no horizon line"
-    path = folder / "dabsmc_bench.toml"
-    path.write_text(text, encoding="utf-8")
-    return load_spec(path)
 
 
 def timed(f, repeat):
@@ -72,7 +61,7 @@ def main(argv=None) -> int:
     if args.quick:
         args.horizon, args.repeat = 0.2, 1
     with tempfile.TemporaryDirectory() as tmp:
-        spec = spec_with_horizon(args.horizon, Path(tmp))
+        spec = spec_with_horizon(SOURCE, args.horizon, Path(tmp))
         nominal, loops, plants = engine._runs(spec)
         cl = loops[spec.references[0]]
         n = int(round(spec.horizon / spec.dt))

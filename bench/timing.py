@@ -15,9 +15,11 @@ Machine-readable lines, parsed by ``tests/test_bench.py``:
 from __future__ import annotations
 
 import os
+import re
 import resource
 import statistics
 import time
+from pathlib import Path
 
 __all__ = ["Clock", "measure", "medians", "Report", "load_average"]
 
@@ -80,3 +82,20 @@ class Report:
     @property
     def status(self) -> int:
         return 1 if self.failed else 0
+
+
+def spec_with_horizon(source: Path, horizon: float | None, folder: Path):
+    """The tuning spec ``source`` with horizon ``horizon`` s (None: unchanged), loaded from a
+    copy in ``folder``; a ``settle`` time the new horizon does not exceed becomes half of it."""
+    from pneucas.tuning.spec import load_spec
+
+    text = source.read_text(encoding="utf-8")
+    if horizon is not None:
+        text, n = re.subn(r"(?m)^horizon\s*=.*$", f"horizon = {horizon!r}", text)
+        assert n == 1, f"{source}: no horizon line"
+        settle = re.search(r"(?m)^settle\s*=\s*([0-9.eE+-]+)", text)
+        if settle and float(settle.group(1)) >= horizon / 2:
+            text = text.replace(settle.group(0), f"settle = {horizon / 2!r}")
+    path = folder / f"{source.stem}_bench.toml"
+    path.write_text(text, encoding="utf-8")
+    return load_spec(path)

@@ -7,6 +7,7 @@ is checked to ignore gain values; Ctrl-C is tested by sending SIGINT to a real `
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import select
 import signal
@@ -202,3 +203,80 @@ def test_ctrl_c_stops_within_a_second(tmp_path, keep):
         assert "INTERRUPTED" in g.label
     else:
         assert not out.exists()
+
+
+def test_settle_leaves_the_start_up_transient_out_of_the_cost(tmp_path):
+    """``settle = 0.1``: the compiled exact cost equals the spec's cost of the samples from
+    t = 0.1 s on, computed independently from a VM simulation of the same run."""
+    from pneucas.simulate import simulate_closed_loop
+
+    spec = load_spec(_spec(tmp_path, extra="", name="s.toml").parent / _write_settle(tmp_path))
+    assert spec.settle == 0.1 and spec.first_costed == 100
+    p = engine.build_problem(spec)
+    w = spec.weights
+    by_hand = []
+    for plant in spec.plant_params():
+        res = simulate_closed_loop("dabsmc", "ramp", spec.base, params=plant, compensation="adaptive",
+                                   controller_params=spec.nominal, duration=spec.horizon, backend="vm")
+        e, u = res.e[100:], res.u[100:]
+        by_hand.append(w["e"] * np.mean(e**2) + w["du"] * np.mean((np.diff(u) / spec.dt) ** 2))
+    assert float(p.exact(p.theta0)) == pytest.approx(np.mean(by_hand), rel=1e-9)
+    assert engine.exact_cost(spec, spec.base) == pytest.approx(np.mean(by_hand), rel=1e-9)
+    with pytest.raises(SpecError, match="settle"):
+        load_spec(_spec(tmp_path, extra="", name="bad.toml").parent / _write_settle(tmp_path, 0.3, "bad2.toml"))
+
+
+def _write_settle(tmp_path, settle=0.1, name="settle.toml"):
+    text = SPEC.format(horizon=0.3, max_iter=5, extra="").replace("horizon = 0.3\n", f"horizon = 0.3\nsettle = {settle}\n")
+    (tmp_path / name).write_text(text, encoding="utf-8")
+    return name
+
+
+def test_patience_counts_only_new_bests_by_one_percent(tmp_path):
+    """The monitor stops after ``patience`` iterations whose exact cost is not 1 % below the best
+    so far; a smaller new best is kept as the best point but does not reset the count."""
+
+    class Costs:  # stands in for the exact-plant Function: returns the scripted costs in turn
+        def __init__(self, values):
+            self.values = iter(values)
+
+        def __call__(self, theta):
+            return next(self.values)
+
+    problem = engine.Problem(None, Costs([1.0, 0.995, 0.994, 0.993]), np.zeros(1), -np.ones(1), np.ones(1),
+                             None, False, 0.0, 0.0, 1)
+    search = engine._Search(problem, lambda s: None)
+    search.exact(np.zeros(1), "start")  # 1.0
+    look = search.monitor("stage", patience=3)
+    notes = [look(k, np.array([float(k + 1)])) for k in range(3)]
+    assert [stop for _, stop in notes] == [False, False, True]  # 0.5 %, 0.1 %, 0.1 %: no progress
+    assert "by 1%" in notes[-1][0]
+    assert search.best[1] == 0.993 and search.best[0][0] == 3.0  # the best is still kept
+    again = engine._Search(dataclasses.replace(problem, exact=Costs([1.0, 0.98, 0.975, 0.96])), lambda s: None)
+    again.exact(np.zeros(1), "start")
+    look = again.monitor("stage", patience=2)
+    assert [look(k, np.zeros(1))[1] for k in range(3)] == [False, False, False]  # 2 %, then 0.5 %, then 2 %
+
+
+def test_every_iterate_satisfies_an_inactive_constraint(tmp_path):
+    """Phase 1 of :func:`engine.minimize` (the extreme barrier): on a problem whose optimum is
+    inside the feasible set, every iterate IPOPT reports satisfies the constraint and IPOPT
+    converges to the unconstrained optimum without a second phase."""
+    theta = ca.MX.sym("theta", 2)
+    target = np.array([0.5, -0.3])
+    J = ca.Function("J", [theta], [ca.sumsqr(theta - target) + 1.0])
+    wall = ca.Function("wall", [theta], [1.0 - theta[0]])  # >= margin 0.01: theta0 <= 0.99
+    seen = []
+    m = engine.minimize(J, np.array([-1.0, 1.0]), [-2, -2], [2, 2], wall, 0.01, max_iter=50, ipopt={"tol": 1e-10},
+                        monitor=lambda k, x: (seen.append(x.copy()), ("", False))[1])
+    assert m.success and m.x == pytest.approx(target, abs=1e-6)  # wall 0.5 > ACTIVE_FACTOR x margin
+    assert seen and all(1.0 - x[0] >= 0.01 for x in seen)
+    assert len(m.history) == m.iterations + 1  # one phase: no second solve
+
+
+def test_start_violating_the_constraint_is_refused():
+    theta = ca.MX.sym("theta", 1)
+    J = ca.Function("J", [theta], [ca.sumsqr(theta) + 1.0])
+    wall = ca.Function("wall", [theta], [1.0 - theta[0]])
+    with pytest.raises(engine.TuningError, match="violate"):
+        engine.minimize(J, np.array([1.5]), [-2], [2], wall, 0.1)

@@ -74,9 +74,10 @@ class RunCosts:
     library: str = ""
 
 
-def _cost_functions(step, outputs, i_e, i_u, n, dt, name):
-    """MX Function of the cost through ``n`` steps of ``step`` with outputs ``outputs``;
-    ``step``/``outputs`` take ``(X, T, p_plant, p_ctrl, g, *extra)`` (the same extra inputs)."""
+def _cost_functions(step, outputs, i_e, i_u, n, dt, name, first=0):
+    """MX Function of the cost through ``n`` steps of ``step`` with outputs ``outputs``, costing
+    samples ``first..n``; ``step``/``outputs`` take ``(X, T, p_plant, p_ctrl, g, *extra)`` (the
+    same extra inputs)."""
     n_extra = step.n_in() - 5
     g = ca.MX.sym("g", step.sparsity_in(4))
     x0 = ca.MX.sym("x0", step.sparsity_in(0))
@@ -86,7 +87,7 @@ def _cost_functions(step, outputs, i_e, i_u, n, dt, name):
     w = ca.MX.sym("w", 3)
     X = ca.horzcat(x0, horizon(step, n)(x0, T[:, :-1], pp, pc, g, *extra))
     Y = outputs.map(n + 1)(X, T, pp, pc, g, *extra)
-    J = cost_of(Y[i_e, :], Y[i_u, :], ca.vertsplit(w), dt, n + 1)
+    J = cost_of(Y[i_e, first:], Y[i_u, first:], ca.vertsplit(w), dt, n + 1 - first)
     return ca.Function(name, [g, x0, T, pp, pc, *extra, w], [J],
                        ["g", "x0", "T", "p_plant", "p_ctrl", *[e.name() for e in extra], "w"], ["J"])
 
@@ -101,18 +102,20 @@ def _combined_eps(step_s, out_s):
     return step, out
 
 
-def _fingerprint(step: ca.Function, outputs: ca.Function, i_e: int, i_u: int, n: int, dt: float) -> str:
+def _fingerprint(step: ca.Function, outputs: ca.Function, i_e: int, i_u: int, n: int, dt: float, first: int) -> str:
     """SHA-256 of everything the generated source depends on: the (smoothed) step and outputs
     Functions, the horizon, this module's text and CasADi's version (no code generation)."""
     h = hashlib.sha256()
-    for part in (step.serialize(), outputs.serialize(), f"{i_e} {i_u} {n} {dt!r} {ca.__version__}",
+    for part in (step.serialize(), outputs.serialize(), f"{i_e} {i_u} {n} {first} {dt!r} {ca.__version__}",
                  Path(__file__).read_text(encoding="utf-8")):
         h.update(part.encode() if isinstance(part, str) else bytes(part))
     return h.hexdigest()
 
 
-def run_costs(cl, n: int, step_scales: dict, output_scales: dict, backend: str | None = None) -> RunCosts:
-    """The smoothed and exact per-run cost Functions of closed loop ``cl`` over ``n`` steps.
+def run_costs(cl, n: int, step_scales: dict, output_scales: dict, backend: str | None = None,
+              first: int = 0) -> RunCosts:
+    """The smoothed and exact per-run cost Functions of closed loop ``cl`` over ``n`` steps,
+    costing samples ``first..n`` (the spec's ``settle``).
 
     ``step_scales``/``output_scales``: argument scales of the non-smooth instructions of
     ``cl.step``/``cl.outputs`` (:func:`pneucas.tuning.smooth.argument_scales`); only which are
@@ -132,13 +135,13 @@ def run_costs(cl, n: int, step_scales: dict, output_scales: dict, backend: str |
     ids = (tuple(step_ids), tuple(out_ids))
     compiled = use_compiled("compiled" if backend is None else backend)
     if compiled:
-        index = cache_dir() / "tuning" / f"{_fingerprint(step_e, out_e, i_e, i_u, n, cl.dt)}.path"
+        index = cache_dir() / "tuning" / f"{_fingerprint(step_e, out_e, i_e, i_u, n, cl.dt, first)}.path"
         path = Path(index.read_text(encoding="utf-8").strip()) if index.is_file() else None
         if path is not None and path.is_file():
             ext = [ca.external(name, str(path)) for name in names]
             return RunCosts(*ext, *ids, True, time.perf_counter() - t0, 0.0, str(path))
-    smoothed = _cost_functions(step_e, out_e, i_e, i_u, n, cl.dt, names[0])
-    exact = _cost_functions(cl.step, cl.outputs, i_e, i_u, n, cl.dt, names[1])
+    smoothed = _cost_functions(step_e, out_e, i_e, i_u, n, cl.dt, names[0], first)
+    exact = _cost_functions(cl.step, cl.outputs, i_e, i_u, n, cl.dt, names[1], first)
     if not compiled:
         return RunCosts(smoothed, exact, *ids, False, time.perf_counter() - t0, 0.0)
     source, _ = casadi_sources([smoothed, smoothed.reverse(1), exact], "pneucas_tuning")

@@ -3,7 +3,8 @@
 Formulation.  Decision variables are the logarithms of the tuned gains (bounds from the spec),
 so every gain stays positive and the problem is scaled.  The cost is the mean over runs
 (references x parameter scenarios) of ``mean_k(w_e e_k^2 + w_u u_k^2 + w_du ((u_k - u_{k-1})/dt)^2)``
-along the sampled closed loop of :mod:`pneucas.closedloop`, divided by its value at the start.
+along the sampled closed loop of :mod:`pneucas.closedloop` (samples from the spec's ``settle``
+on: the start-up transient is not costed), divided by its value at the start.
 
 *Single shooting*: the cost is one CasADi expression of the gains through the whole RK4
 horizon (``mapaccum``), differentiated exactly by CasADi's reverse-mode AD.  Multiple shooting
@@ -26,7 +27,7 @@ sensor's quantizer) is replaced by a smooth surrogate (:mod:`pneucas.tuning.smoo
 Tracking the exact problem (:func:`tune`).  The smoothed optimum need not lower the exact
 cost (the surrogate removes most of the chattering in du/dt), so the exact-plant cost of every
 IPOPT iterate is evaluated too and the best exact point is the result; IPOPT stops after
-``patience`` iterations without a new exact best; while the exact cost is not below the
+``patience`` iterations without a new exact best (by 1 %); while the exact cost is not below the
 start's, IPOPT continues at the smaller widths of ``homotopy``; Nelder-Mead then polishes on
 the exact plant (``polish`` evaluations).  A set whose exact cost is not below the start's is
 never returned as tuned.
@@ -41,6 +42,8 @@ For DAB-SMC the leading principal minors of the derived Q (:mod:`pneucas.lyapuno
 normalized by their values without the sliding surface, ``m1/k1``, ``m2/(k1 k2)``,
 ``m3/(k1 k2 k3)`` (scale-free; 1 for Gamma1 = Gamma2 = 0 up to the tiny ``a^2/(4 k2 k3)``), are
 constrained to ``>= sylvester_margin``: the surface may shrink det Q to that fraction, no less.
+The constraint is an extreme barrier (the cost is ``+inf`` outside, IPOPT cuts such steps back),
+not an IPOPT constraint: see :func:`minimize`.
 """
 
 from __future__ import annotations
@@ -135,7 +138,8 @@ def exact_cost(spec: TuningSpec, gains: Gains) -> float:
             Y = np.asarray(cl.outputs.map(n + 1)(X, T, *w))
             if not np.all(np.isfinite(Y[[i_e, i_u]])):
                 return float("inf")
-            total.append(float(run_cost(ca.DM(Y[None, i_e]), ca.DM(Y[None, i_u]), spec.weights, spec.dt)))
+            k0 = spec.first_costed
+            total.append(float(run_cost(ca.DM(Y[None, i_e, k0:]), ca.DM(Y[None, i_u, k0:]), spec.weights, spec.dt)))
     return float(np.mean(total))
 
 
@@ -195,7 +199,7 @@ def build_problem(spec: TuningSpec, backend: str | None = None) -> Problem:
         samples = [X_start, T, pc[:, None], pc[:, None], base.vector()[:, None]]
         s_step = argument_scales(cl.step, [samples[0][:, :-1], samples[1][:, :-1], *samples[2:]])
         s_out = argument_scales(cl.outputs, samples)
-        rc = run_costs(cl, n, s_step, s_out, backend)
+        rc = run_costs(cl, n, s_step, s_out, backend, spec.first_costed)
         gen, comp, compiled = gen + rc.generate_time, comp + rc.compile_time, compiled and rc.compiled
         eps = np.array([s_step[k] for k in rc.step_ids] + [s_out[k] for k in rc.output_ids])
         common = (ca.repmat(g_vec, 1, len(plants)), X0, np.tile(T, (1, len(plants))), P,
@@ -234,11 +238,11 @@ class _Progress(IterationCallback):
     """IPOPT iteration callback: one line per iteration, keeps every feasible iterate and the
     best one; asks IPOPT to stop (returns 1) once Ctrl-C was pressed (``stop.is_set()``)."""
 
-    def __init__(self, nx, ng, scale, margin, report, stop, monitor):
-        self.scale, self.margin, self.report, self.stop = scale, margin, report, stop
+    def __init__(self, nx, constraints, scale, margin, report, stop, monitor):
+        self.constraints, self.scale, self.margin, self.report, self.stop = constraints, scale, margin, report, stop
         self.monitor, self.monitor_stop = monitor, False
         self.t0, self.k, self.history, self.best, self.iterates = time.perf_counter(), 0, [], None, []
-        super().__init__("tuning_progress", nx, ng)
+        super().__init__("tuning_progress", nx, 0)
 
     def eval(self, arg):
         try:
@@ -251,13 +255,12 @@ class _Progress(IterationCallback):
         if self.stop.is_set():
             return [1]
         f = float(np.exp(float(self.value(arg, "f")))) * self.scale
-        g = np.asarray(self.value(arg, "g")).ravel()
-        viol = float(np.max(np.maximum(self.margin - g, 0.0))) if g.size else 0.0  # IPOPT relaxes by 1e-8
-        x = np.asarray(arg[0]).ravel().copy()
+        x = np.asarray(self.value(arg, "x")).ravel().copy()
+        viol = _violation(self.constraints, x, self.margin)
         elapsed = time.perf_counter() - self.t0
         self.history.append((self.k, f, viol, elapsed))
         note = ""
-        if viol <= 1e-7:
+        if viol <= 1e-7:  # IPOPT's own constraint handling (phase 2) relaxes bounds by ~1e-8
             self.iterates.append((self.k, x, f))
             if self.best is None or f < self.best[1]:
                 self.best = (x, f)
@@ -302,45 +305,92 @@ class Minimum:
     iterates: list = field(default_factory=list)
 
 
+IPOPT_DEFAULTS = {
+    "hessian_approximation": "limited-memory",
+    # A fixed, small barrier parameter: the objective is a log-cost whose useful changes are O(1);
+    # the bounds' barrier at IPOPT's adaptive mu ~ 1 outweighed them and pulled the gains to the
+    # middle of their box, into unstable loops.
+    "mu_strategy": "monotone", "mu_init": 1e-3,
+    # No watchdog: after 10 shortened line searches (the smoothed cost is rough at the scale of
+    # IPOPT's steps) it accepted full steps that raised the cost up to 10^5-fold.
+    "watchdog_shortened_iter_trigger": 0,
+}
+"""IPOPT options of :func:`minimize` (``[solver.ipopt]`` of a spec overrides them)."""
+
+
+def _violation(constraints: ca.Function | None, x, margin: float) -> float:
+    """``max(margin - constraints(x), 0)`` (0 when there are no constraints)."""
+    if constraints is None:
+        return 0.0
+    return float(np.max(np.maximum(margin - np.asarray(constraints(x)).ravel(), 0.0)))
+
+
+ACTIVE_FACTOR = 10.0
+"""A constraint counts as (nearly) active once its value is below this multiple of the margin."""
+
+
 def minimize(J: ca.Function, theta0, lbx, ubx, constraints: ca.Function | None = None, margin: float = 0.0,
              max_iter: int = 30, ipopt: dict | None = None, progress: Callable[[str], None] = lambda s: None,
              monitor: Callable | None = None) -> Minimum:
     """Minimize ``J(theta)`` with IPOPT — as ``log(J/J(theta0))``, so that IPOPT's tolerances
     are relative to the cost whatever its units — with the exact gradient by AD,
-    limited-memory Hessian, bounds ``lbx <= theta <= ubx`` and ``constraints(theta) >= margin``.
+    limited-memory Hessian (:data:`IPOPT_DEFAULTS`), bounds ``lbx <= theta <= ubx`` and
+    ``constraints(theta) >= margin``.
 
-    ``monitor(k, x) -> (note, stop)``, if given, sees every feasible iterate; its note is appended
-    to the progress line and ``stop`` ends the solve (status "Stopped_By_Monitor").
+    Constraints, in two phases.  First as an *extreme barrier*: the objective is ``+inf``
+    wherever a constraint is violated, so IPOPT cuts back any step that leaves the feasible set
+    and every iterate satisfies them (the start must).  As IPOPT constraints from the start
+    (slack formulation), the filter line search accepted steps that raised the cost up to
+    10^5-fold because they reduced the slacks' residual (issue 12 note).  A barrier alone
+    stalls at an active constraint, so when the first phase ends with a constraint below
+    :data:`ACTIVE_FACTOR` x ``margin``, IPOPT continues from there with the constraints as its
+    own (``max_iter`` iterations more), converging to the KKT point on the boundary.
+
+    ``monitor(k, x) -> (note, stop)``, if given, sees every feasible iterate; its note is
+    appended to the progress line and ``stop`` ends the solve (status "Stopped_By_Monitor").
     Ctrl-C (SIGINT) stops IPOPT at the end of the current iteration; the status is then
     "Interrupted" (``x``: the best feasible iterate, or the start).
     """
     J0 = float(J(theta0))
     if not np.isfinite(J0) or J0 <= 0:
         raise TuningError(f"the start cost is {J0!r}: the start gains do not give a usable run")
+    if _violation(constraints, theta0, margin) > 0:
+        raise TuningError(f"the start gains violate the constraints (values {np.asarray(constraints(theta0)).ravel()} "
+                          f"< margin {margin:g})")
     theta = ca.MX.sym("theta", len(theta0))
-    nlp = {"x": theta, "f": ca.log(J(theta) / J0)}  # log: scale-free, tolerances are relative
-    if constraints is not None:
-        nlp["g"] = constraints(theta)
-    ng = 0 if constraints is None else constraints.size1_out(0)
-    bounds = {"lbg": margin, "ubg": ca.inf} if constraints is not None else {}
+    f = ca.log(J(theta) / J0)  # log: scale-free, tolerances are relative
     with _SigintFlag() as stop:
-        cb = _Progress(len(theta0), ng, J0, margin, progress, stop, monitor)
-        opts = {"ipopt.max_iter": max_iter, "ipopt.hessian_approximation": "limited-memory", "ipopt.print_level": 0,
-                "ipopt.sb": "yes", "print_time": False, "iteration_callback": cb,
+        cb = _Progress(len(theta0), constraints, J0, margin, progress, stop, monitor)
+        opts = {"ipopt.max_iter": max_iter, "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
+                "iteration_callback": cb,
                 "show_eval_warnings": False}  # a trial point past the stable region is IPOPT's to reject
-        opts |= {f"ipopt.{k}": v for k, v in (ipopt or {}).items()}
+        opts |= {f"ipopt.{k}": v for k, v in (IPOPT_DEFAULTS | (ipopt or {})).items()}
+        nlp = {"x": theta, "f": f}
+        if constraints is not None:  # phase 1: extreme barrier (short-circuit: no simulation outside)
+            nlp["f"] = ca.if_else(ca.mmin(constraints(theta) - margin) >= 0, f, ca.inf, True)
         solver = ca.nlpsol("tune", "ipopt", nlp, opts)
-        sol = solver(x0=theta0, lbx=lbx, ubx=ubx, **bounds)
+        sol = solver(x0=theta0, lbx=lbx, ubx=ubx)
+        x, iterations = np.asarray(sol["x"]).ravel(), int(solver.stats()["iter_count"])
+        if (constraints is not None and not stop.is_set() and not cb.monitor_stop
+                and np.min(np.asarray(constraints(x)).ravel()) < ACTIVE_FACTOR * margin):
+            solver = ca.nlpsol("tune_active", "ipopt", {"x": theta, "f": f, "g": constraints(theta)}, opts)
+            sol = solver(x0=x, lbx=lbx, ubx=ubx, lbg=margin, ubg=ca.inf)
+            x, iterations = np.asarray(sol["x"]).ravel(), iterations + int(solver.stats()["iter_count"])
     stats = solver.stats()
     if stop.is_set():
         x = cb.best[0] if cb.best is not None else np.asarray(theta0, dtype=float)
         return Minimum(x, "Interrupted", False, cb.k, cb.history, cb.best, cb.iterates)
     if cb.monitor_stop:
         return Minimum(np.asarray(cb.iterates[-1][1]), "Stopped_By_Monitor", True, cb.k, cb.history, cb.best, cb.iterates)
-    return Minimum(np.asarray(sol["x"]).ravel(), stats["return_status"], bool(stats["success"]),
-                   int(stats["iter_count"]), cb.history, cb.best, cb.iterates)
+    return Minimum(x, stats["return_status"], bool(stats["success"]), iterations, cb.history, cb.best, cb.iterates)
+
+
 class TuningInterrupted(KeyboardInterrupt):
     """Ctrl-C during :func:`tune` without ``best_so_far`` (the message says where it stopped)."""
+
+
+PATIENCE_GAIN = 0.01
+"""Relative decrease of the best exact-plant cost that counts as progress for ``patience``."""
 
 
 class _Search:
@@ -352,15 +402,18 @@ class _Search:
 
     def monitor(self, stage: str, patience: int):
         """IPOPT monitor: the exact-plant cost of every iterate; stop after ``patience`` iterations
-        without a new best exact cost (0: never)."""
+        without a new best exact cost at least :data:`PATIENCE_GAIN` below the previous best
+        (0: never).  Smaller new bests are kept, but do not reset the count: on a surrogate that
+        has converged away from the exact optimum they came at 0.01-0.1 % per iteration."""
         since = [0]
 
         def look(k, x):
             before = self.best[1]
             value = self.exact(x, f"{stage}, iteration {k}")
-            since[0] = 0 if value < before else since[0] + 1
+            since[0] = 0 if value < before * (1 - PATIENCE_GAIN) else since[0] + 1
             stop = bool(patience) and since[0] >= patience
-            return f"  exact {value:.6e}" + (f" (no new best for {patience} iterations: stop)" if stop else ""), stop
+            return f"  exact {value:.6e}" + (f" (no new best by {PATIENCE_GAIN:.0%} for {patience} iterations: stop)"
+                                             if stop else ""), stop
 
         return look
 

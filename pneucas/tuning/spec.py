@@ -10,6 +10,8 @@ Example (``tuning/dabsmc.toml``)::
                                      # start values of tuned gains, values of the others, options
     references = ["ramp"]
     horizon = 8.0                    # s, simulated per reference and scenario
+    settle = 1.0                     # s: samples before this are not costed (the start-up
+                                     # transient; the report judges errors after 1 s); default 0
     dt = 1e-3
     [tune]                           # tuned gains: [lower, upper]; log-parametrized
     k2 = [10.0, 1000.0]
@@ -68,7 +70,7 @@ from ..sensors import IDEAL, SensorError, Sensors, from_table, load_sensors, shi
 __all__ = ["TuningSpec", "SpecError", "load_spec", "FRICTION_FIELDS"]
 
 FRICTION_FIELDS = ("sigma0", "sigma1", "sigma2", "F_S", "F_C")
-_TOP = {"controller", "compensation", "friction", "observer", "base_gains", "references", "horizon", "dt",
+_TOP = {"controller", "compensation", "friction", "observer", "base_gains", "references", "horizon", "settle", "dt",
         "tune", "weights", "smoothing", "constraints", "scenarios", "solver", "sensors"}
 
 
@@ -101,6 +103,12 @@ class TuningSpec:
     source: str = ""
     sensors: Sensors = IDEAL
     nominal: Params = field(default_factory=Params.canonical)
+    settle: float = 0.0
+
+    @property
+    def first_costed(self) -> int:
+        """Index of the first costed sample (``settle / dt``)."""
+        return int(round(self.settle / self.dt))
 
     def plant_params(self, nominal: Params | None = None) -> list[Params]:
         """The plant parameters of every scenario: multipliers of ``nominal`` (default the spec's)."""
@@ -323,11 +331,15 @@ def _from_dict(data: dict, path: Path, nominal: Params) -> TuningSpec:
     horizon, dt = _num("horizon", data.get("horizon", 8.0)), _num("dt", data.get("dt", 1e-3))
     if abs(round(horizon / dt) * dt - horizon) > 1e-9 * horizon:
         raise SpecError(f"horizon: {horizon!r} s is not a whole number of steps dt = {dt!r} s")
+    settle = _num("settle", data.get("settle", 0.0), positive=False)
+    if not 0 <= settle < horizon - dt:
+        raise SpecError(f"settle: must lie in [0, horizon - dt) = [0, {horizon - dt!r}) s, got {settle!r}")
     return TuningSpec(
         controller, gains, bounds, data.get("compensation", "none"), data.get("friction", "lugre"),
         data.get("observer", "none"), tuple(refs), horizon, dt, weights, delta, tuple(homotopy),
         _num("constraints.sylvester_margin", data.get("constraints", {}).get("sylvester_margin", 1e-3)),
-        tuple(scenarios), max_iter, patience, polish, dict(ipopt), str(path), _sensors(data.get("sensors"), path), nominal)
+        tuple(scenarios), max_iter, patience, polish, dict(ipopt), str(path), _sensors(data.get("sensors"), path), nominal,
+        settle)
 
 
 def _sensors(table, path: Path) -> Sensors:
