@@ -280,3 +280,10 @@ def test_start_violating_the_constraint_is_refused():
     wall = ca.Function("wall", [theta], [1.0 - theta[0]])
     with pytest.raises(engine.TuningError, match="violate"):
         engine.minimize(J, np.array([1.5]), [-2], [2], wall, 0.1)
+
+
+def test_idle_cores_is_a_share_of_the_cores():
+    """Measured from /proc/stat over 0.1 s (or the load average): between 0 and the cores."""
+    idle = engine._idle_cores(2)
+    assert 0.0 <= idle <= 2.0
+    assert 1 <= engine._threads(3) <= 3

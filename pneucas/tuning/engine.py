@@ -166,12 +166,35 @@ class Problem:
 
 
 def _threads(runs: int) -> int:
-    """Threads for the ``runs`` scenarios of a reference: the idle cores (cores minus the 1-min
-    load average), at least 1.  On a busy machine a thread map costs more CPU than the serial
-    loop and gains no wall time (``bench/bench_tuning_gradient.py``)."""
+    """Threads for the ``runs`` scenarios of a reference: the idle cores, at least 1.  On a busy
+    machine a thread map costs more CPU than the serial loop and gains no wall time
+    (``bench/bench_tuning_gradient.py``)."""
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    idle = cores - (os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0)
-    return max(1, min(runs, int(idle + 0.5)))
+    return max(1, min(runs, int(_idle_cores(cores) + 0.5)))
+
+
+def _idle_cores(cores: int, window: float = 0.1) -> float:
+    """Cores that other processes leave idle now: from ``/proc/stat`` over ``window`` s, the idle
+    share plus this process's own share (``/proc/self/stat``: jiffies of the work just done are
+    still charged inside the window), times the CPUs counted there (Linux); elsewhere ``cores``
+    minus the 1-minute load average, which lags by a minute (it still counts a process that has
+    just ended, e.g. a previous tuning run)."""
+    def sample():
+        with open("/proc/stat", encoding="ascii") as f:
+            lines = f.read().splitlines()
+        with open("/proc/self/stat", encoding="ascii") as f:
+            own = f.read().rsplit(")", 1)[1].split()
+        values = [float(v) for v in lines[0].split()[1:]]
+        cpus = sum(1 for line in lines if line.startswith("cpu") and line[3:4].isdigit())
+        # idle + iowait + own utime + stime, total (jiffies), CPUs counted
+        return values[3] + values[4] + float(own[11]) + float(own[12]), sum(values), cpus
+    try:
+        free0, total0, _ = sample()
+        time.sleep(window)
+        free1, total1, cpus = sample()
+        return min(cores, cpus * (free1 - free0) / max(total1 - total0, 1.0))
+    except (OSError, ValueError, IndexError):
+        return cores - (os.getloadavg()[0] if hasattr(os, "getloadavg") else 0.0)
 
 
 def build_problem(spec: TuningSpec, backend: str | None = None) -> Problem:
