@@ -287,3 +287,13 @@ def test_idle_cores_is_a_share_of_the_cores():
     idle = engine._idle_cores(2)
     assert 0.0 <= idle <= 2.0
     assert 1 <= engine._threads(3) <= 3
+
+
+def test_settle_beyond_a_shortened_horizon_is_refused(tmp_path):
+    """A spec shortened in code (``dataclasses.replace``, as the notebooks do) past its settle
+    time has nothing to cost: one clear error, not a zero cost."""
+    spec = dataclasses.replace(load_spec(tmp_path / _write_settle(tmp_path)), horizon=0.05)
+    with pytest.raises(SpecError, match="settle"):
+        engine.build_problem(spec)
+    with pytest.raises(SpecError, match="settle"):
+        engine.exact_cost(spec, spec.base)

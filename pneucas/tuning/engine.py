@@ -64,7 +64,7 @@ from ..gains import Gains
 from ..lyapunov.sylvester import sylvester
 from .compiled import cost_of, run_costs
 from .smooth import argument_scales
-from .spec import TuningSpec
+from .spec import SpecError, TuningSpec
 
 __all__ = ["TuningResult", "TuningError", "TuningInterrupted", "Minimum", "Problem", "minimize", "tune", "build_problem",
            "cost_function", "exact_cost", "run_cost"]
@@ -105,6 +105,8 @@ class TuningResult:
 
 
 def _runs(spec: TuningSpec):
+    if spec.first_costed >= round(spec.horizon / spec.dt):
+        raise SpecError(f"settle: {spec.settle!r} s leaves no sample of the {spec.horizon!r} s horizon to cost")
     nominal = spec.nominal  # the controller's model; the scenarios perturb the plant
     alpha = spec.base.observer.get("alpha", 1.4)
     loops = {r: build_closed_loop(spec.controller, r, spec.friction, spec.compensation, spec.observer,
