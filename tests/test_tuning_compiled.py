@@ -274,12 +274,15 @@ def test_every_iterate_satisfies_an_inactive_constraint(tmp_path):
     assert len(m.history) == m.iterations + 1  # one phase: no second solve
 
 
-def test_start_violating_the_constraint_is_refused():
+def test_an_infeasible_start_goes_straight_to_the_constrained_phase():
+    """No barrier phase from an infeasible start (the barrier would be +inf there): IPOPT's own
+    constraint handling finds the constrained optimum theta = 0.9 of (theta - 2)^2 + 1."""
     theta = ca.MX.sym("theta", 1)
-    J = ca.Function("J", [theta], [ca.sumsqr(theta) + 1.0])
+    J = ca.Function("J", [theta], [(theta[0] - 2.0) ** 2 + 1.0])
     wall = ca.Function("wall", [theta], [1.0 - theta[0]])
-    with pytest.raises(engine.TuningError, match="violate"):
-        engine.minimize(J, np.array([1.5]), [-2], [2], wall, 0.1)
+    m = engine.minimize(J, np.array([1.5]), [-2], [2], wall, 0.1, max_iter=50, ipopt={"tol": 1e-10})
+    assert m.success and m.x == pytest.approx([0.9], abs=1e-6)
+    assert len(m.history) == m.iterations + 1  # one solve: the constrained one
 
 
 def test_idle_cores_is_a_share_of_the_cores():

@@ -364,7 +364,7 @@ def minimize(J: ca.Function, theta0, lbx, ubx, constraints: ca.Function | None =
 
     Constraints, in two phases.  First as an *extreme barrier*: the objective is ``+inf``
     wherever a constraint is violated, so IPOPT cuts back any step that leaves the feasible set
-    and every iterate satisfies them (the start must).  As IPOPT constraints from the start
+    and every iterate satisfies them (an infeasible start skips this phase).  As IPOPT constraints from the start
     (slack formulation), the filter line search accepted steps that raised the cost up to
     10^5-fold because they reduced the slacks' residual (issue 12 note).  A barrier alone
     stalls at an active constraint, so when the first phase ends with a constraint below
@@ -379,9 +379,6 @@ def minimize(J: ca.Function, theta0, lbx, ubx, constraints: ca.Function | None =
     J0 = float(J(theta0))
     if not np.isfinite(J0) or J0 <= 0:
         raise TuningError(f"the start cost is {J0!r}: the start gains do not give a usable run")
-    if _violation(constraints, theta0, margin) > 0:
-        raise TuningError(f"the start gains violate the constraints (values {np.asarray(constraints(theta0)).ravel()} "
-                          f"< margin {margin:g})")
     theta = ca.MX.sym("theta", len(theta0))
     f = ca.log(J(theta) / J0)  # log: scale-free, tolerances are relative
     with _SigintFlag() as stop:
@@ -390,12 +387,14 @@ def minimize(J: ca.Function, theta0, lbx, ubx, constraints: ca.Function | None =
                 "iteration_callback": cb,
                 "show_eval_warnings": False}  # a trial point past the stable region is IPOPT's to reject
         opts |= {f"ipopt.{k}": v for k, v in (IPOPT_DEFAULTS | (ipopt or {})).items()}
-        nlp = {"x": theta, "f": f}
-        if constraints is not None:  # phase 1: extreme barrier (short-circuit: no simulation outside)
-            nlp["f"] = ca.if_else(ca.mmin(constraints(theta) - margin) >= 0, f, ca.inf, True)
-        solver = ca.nlpsol("tune", "ipopt", nlp, opts)
-        sol = solver(x0=theta0, lbx=lbx, ubx=ubx)
-        x, iterations = np.asarray(sol["x"]).ravel(), int(solver.stats()["iter_count"])
+        x, iterations = np.asarray(theta0, dtype=float), 0
+        if constraints is None or _violation(constraints, theta0, margin) == 0:
+            nlp = {"x": theta, "f": f}
+            if constraints is not None:  # phase 1: extreme barrier (short-circuit: no simulation outside)
+                nlp["f"] = ca.if_else(ca.mmin(constraints(theta) - margin) >= 0, f, ca.inf, True)
+            solver = ca.nlpsol("tune", "ipopt", nlp, opts)
+            sol = solver(x0=theta0, lbx=lbx, ubx=ubx)
+            x, iterations = np.asarray(sol["x"]).ravel(), int(solver.stats()["iter_count"])
         if (constraints is not None and not stop.is_set() and not cb.monitor_stop
                 and np.min(np.asarray(constraints(x)).ravel()) < ACTIVE_FACTOR * margin):
             solver = ca.nlpsol("tune_active", "ipopt", {"x": theta, "f": f, "g": constraints(theta)}, opts)
