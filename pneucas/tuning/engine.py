@@ -42,8 +42,8 @@ For DAB-SMC the leading principal minors of the derived Q (:mod:`pneucas.lyapuno
 normalized by their values without the sliding surface, ``m1/k1``, ``m2/(k1 k2)``,
 ``m3/(k1 k2 k3)`` (scale-free; 1 for Gamma1 = Gamma2 = 0 up to the tiny ``a^2/(4 k2 k3)``), are
 constrained to ``>= sylvester_margin``: the surface may shrink det Q to that fraction, no less.
-The constraint is an extreme barrier (the cost is ``+inf`` outside, IPOPT cuts such steps back),
-not an IPOPT constraint: see :func:`minimize`.
+The constraint is first an extreme barrier (the cost is ``+inf`` outside, IPOPT cuts such steps
+back) and an IPOPT constraint only near its margin or from an infeasible start: see :func:`minimize`.
 """
 
 from __future__ import annotations
