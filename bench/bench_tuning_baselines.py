@@ -222,8 +222,8 @@ def main(argv=None) -> int:
     t_ip, t_nm = first_time_to_reach(ip["trace"], nm["final"]), first_time_to_reach(nm["trace"], nm["final"])
     ratio = t_nm / t_ip if t_ip else float("nan")
     print(f"time to Nelder-Mead's final cost {nm['final']:.6e}: IPOPT {'never' if t_ip is None else f'{t_ip:.2f} s'}, "
-          f"Nelder-Mead {t_nm:.2f} s -> IPOPT {ratio:.1f}x sooner; target (>= 5x) "
-          f"{'MET' if t_ip is not None and ratio >= 5 else 'NOT met'}")
+          f"Nelder-Mead {t_nm:.2f} s -> " + (f"IPOPT {ratio:.1f}x sooner" if t_ip else "IPOPT did not reach it")
+          + f"; target (>= 5x) {'MET' if t_ip is not None and ratio >= 5 else 'NOT met'}")
     ne = results[3]
     t_ne = first_time_to_reach(ne["trace"], ip["exact"])
     print(f"for reference (exact-plant cost, not the smoothed one IPOPT minimizes): Nelder-Mead on the exact plant "
