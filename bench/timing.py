@@ -72,7 +72,7 @@ class Report:
         self.failed = []
 
     def ratio(self, name: str, num: tuple[float, float], den: tuple[float, float], note: str = "") -> None:
-        print(f"ratio {name}: cpu {num[0] / den[0]:.2f}x, wall {num[1] / den[1]:.2f}x" + (f"  ({note})" if note else ""))
+        print(f"ratio {name}: cpu {num[0] / den[0]:.3g}x, wall {num[1] / den[1]:.3g}x" + (f"  ({note})" if note else ""))
 
     def check(self, name: str, ok: bool, detail: str) -> None:
         print(f"check {name}: {'ok' if ok else 'FAILED'} ({detail})")
