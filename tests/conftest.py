@@ -8,6 +8,7 @@ subset marked ``subprocess=True``) are parametrized here, so that ``tests/test_p
 from __future__ import annotations
 
 import re
+import signal
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -124,6 +125,13 @@ def pytest_generate_tests(metafunc):
     if "bad_file_subprocess" in metafunc.fixturenames:
         cases = [c for c in BAD_FILES if c.subprocess]
         metafunc.parametrize("bad_file_subprocess", cases, ids=[c.id for c in cases])
+
+
+def _default_sigint() -> None:
+    """``preexec_fn`` for a child that is sent Ctrl-C: SIGINT handled as in a terminal's
+    foreground job.  A test run started as a background job (``cmd &``) ignores SIGINT, its
+    children inherit that, and pneucas rightly keeps an inherited SIG_IGN (``pneucas/__main__.py``)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _pneucas_command() -> list[str]:

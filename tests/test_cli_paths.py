@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 import reference_plant as ref
-from conftest import _pneucas_command
+from conftest import _default_sigint, _pneucas_command
 from pneucas import Params
 from pneucas.gains import load_gains, shipped
 from pneucas.simulate import simulate_closed_loop
@@ -210,7 +210,7 @@ def _interrupt_after_first_line(args, cwd, marker, delay=0.0):
     ``delay`` s more, then Ctrl-C (SIGINT to its process group, as a terminal does);
     ``(rc, stdout, stderr)``."""
     proc = subprocess.Popen(_pneucas_command() + args, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
+                            text=True, start_new_session=True, preexec_fn=_default_sigint)
     try:
         seen = ""
         while True:

@@ -513,8 +513,10 @@ def test_ctrl_c_during_the_imports_exits_130_with_one_line(delay, tmp_path):
     import sys
     import time
 
+    from conftest import _default_sigint
+
     proc = subprocess.Popen([sys.executable, "-c", READY, *SIM, "--out", "run.csv"], cwd=tmp_path,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint)
     assert proc.stdout.readline() == "ready\n"
     time.sleep(delay)
     proc.send_signal(signal.SIGINT)
@@ -556,8 +558,11 @@ def test_reproduce_stops_within_seconds_of_ctrl_c(tmp_path):
     import sys
     import time
 
+    from conftest import _default_sigint
+
     proc = subprocess.Popen([sys.executable, "-c", ENTRY, "reproduce", "--out", "rep"], cwd=tmp_path,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=_default_sigint)
     while not (line := proc.stdout.readline()).startswith("reproduce: "):  # until the pool is starting
         assert line, "reproduce ended before starting its pool"
     time.sleep(1.0)

@@ -157,11 +157,11 @@ def test_verdict_names_every_term_the_tuned_set_loses():
 
 
 def _tune_process(args):
-    from conftest import _pneucas_command
+    from conftest import _default_sigint, _pneucas_command
 
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     return subprocess.Popen(_pneucas_command() + [str(a) for a in args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env)
+                            stderr=subprocess.PIPE, text=True, env=env, preexec_fn=_default_sigint)
 
 
 def _wait_for(proc, pattern, timeout=240):
