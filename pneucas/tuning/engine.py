@@ -364,9 +364,9 @@ def minimize(J: ca.Function, theta0, lbx, ubx, constraints: ca.Function | None =
 
     Constraints, in two phases.  First as an *extreme barrier*: the objective is ``+inf``
     wherever a constraint is violated, so IPOPT cuts back any step that leaves the feasible set
-    and every iterate satisfies them (an infeasible start skips this phase).  As IPOPT constraints from the start
-    (slack formulation), the filter line search accepted steps that raised the cost up to
-    10^5-fold because they reduced the slacks' residual (issue 12 note).  A barrier alone
+    and every iterate satisfies them (an infeasible start skips this phase).  As IPOPT
+    constraints from the start (slack formulation), the filter line search accepted steps that
+    raised the cost up to 10^5-fold because they reduced the slacks' residual (issue 12 note).  A barrier alone
     stalls at an active constraint, so when the first phase ends with a constraint below
     :data:`ACTIVE_FACTOR` x ``margin``, IPOPT continues from there with the constraints as its
     own (``max_iter`` iterations more), converging to the KKT point on the boundary.
