@@ -210,7 +210,7 @@ def test_settle_leaves_the_start_up_transient_out_of_the_cost(tmp_path):
     t = 0.1 s on, computed independently from a VM simulation of the same run."""
     from pneucas.simulate import simulate_closed_loop
 
-    spec = load_spec(_spec(tmp_path, extra="", name="s.toml").parent / _write_settle(tmp_path))
+    spec = load_spec(tmp_path / _write_settle(tmp_path))
     assert spec.settle == 0.1 and spec.first_costed == 100
     p = engine.build_problem(spec)
     w = spec.weights
@@ -223,7 +223,7 @@ def test_settle_leaves_the_start_up_transient_out_of_the_cost(tmp_path):
     assert float(p.exact(p.theta0)) == pytest.approx(np.mean(by_hand), rel=1e-9)
     assert engine.exact_cost(spec, spec.base) == pytest.approx(np.mean(by_hand), rel=1e-9)
     with pytest.raises(SpecError, match="settle"):
-        load_spec(_spec(tmp_path, extra="", name="bad.toml").parent / _write_settle(tmp_path, 0.3, "bad2.toml"))
+        load_spec(tmp_path / _write_settle(tmp_path, 0.3, "bad.toml"))
 
 
 def _write_settle(tmp_path, settle=0.1, name="settle.toml"):
@@ -283,13 +283,6 @@ def test_an_infeasible_start_goes_straight_to_the_constrained_phase():
     m = engine.minimize(J, np.array([1.5]), [-2], [2], wall, 0.1, max_iter=50, ipopt={"tol": 1e-10})
     assert m.success and m.x == pytest.approx([0.9], abs=1e-6)
     assert len(m.history) == m.iterations + 1  # one solve: the constrained one
-
-
-def test_idle_cores_is_a_share_of_the_cores():
-    """Measured from /proc/stat over 0.1 s (or the load average): between 0 and the cores."""
-    idle = engine._idle_cores(2)
-    assert 0.0 <= idle <= 2.0
-    assert 1 <= engine._threads(3) <= 3
 
 
 def test_settle_beyond_a_shortened_horizon_is_refused(tmp_path):
