@@ -19,6 +19,7 @@ __all__ = [
     "lugre_zdot",
     "lugre_force",
     "smooth_abs",
+    "soft_abs",
     "smooth_abs_rate",
     "coulomb",
     "viscous",
@@ -52,6 +53,12 @@ def lugre_force(v, z, zdot, sigma0, sigma1, sigma2):
 def smooth_abs(v, k_sm):
     """Smoothed ``|v|``: ``sm(v) = (2/pi) v arctan(k_sm v)`` (6.7); tends to |v| as k_sm grows."""
     return 2.0 / ca.pi * v * ca.atan(k_sm * v)
+
+
+def soft_abs(v, width: float):
+    """``|v|`` for ``width = 0``, else the smooth ``sqrt(v^2 + width^2)`` (m/s): within ``width``
+    of ``|v|`` everywhere, with the continuous derivative ``v/sqrt(v^2 + width^2)``."""
+    return ca.fabs(v) if width == 0 else ca.sqrt(v**2 + width**2)
 
 
 def smooth_abs_rate(v, vdot, k_sm):

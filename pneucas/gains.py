@@ -39,12 +39,16 @@ OPTIONS = {
     "acceleration": ("measured", ("measured", "observer"), ("dabsmc",)),
     "variant": ("derived", ("derived", "printed"), ("dabsmc",)),
     "fhat_dot": ("exact", ("exact", "neglected"), ("dabsmc",)),
+    "v_smooth": (0.0, float, ("dabsmc",)),
 }
 """Options: ``deadband_inverse`` pre-compensates the valve deadband (default off, as in the
 thesis); ``k_sm`` is the smoothing of (6.7) for model compensation; DAB-SMC ``acceleration``
 "measured" (accelerometer) or "observer" (5.134); ``variant`` "derived" or "printed" law;
-``fhat_dot`` "exact" (the law keeps ``F_hat'/A``) or "neglected" (the printed (5.116)), see
-:mod:`pneucas.controllers.dabsmc`."""
+``fhat_dot`` "exact" (the law keeps ``F_hat'/A``) or "neglected" (the printed (5.116));
+``v_smooth`` (m/s) the width of the smoothed ``|v|`` in DAB-SMC's friction model (0: ``|v|``
+as in (5.97)), see :mod:`pneucas.controllers.dabsmc`."""
+_MAY_BE_ZERO = {"v_smooth"}
+"""Float options that may be 0 (0 switches the smoothing off); the others must be > 0."""
 
 INITIAL = {"sigma0_hat": "positive", "sigma1_hat": "nonnegative", "sigma12_hat": "nonnegative"}
 """DAB-SMC initial estimates and their signs: a bristle stiffness ``sigma0 <= 0`` is no LuGre
@@ -100,7 +104,7 @@ class Gains:
             if kind is bool and not isinstance(value, bool):
                 raise GainError(f"options.{name}: must be true or false, got {value!r}")
             if kind is float:
-                _number(f"options.{name}", value, positive=True)
+                _number(f"options.{name}", value, positive=name not in _MAY_BE_ZERO, nonnegative=True)
                 value = float(value)
             if isinstance(kind, tuple) and value not in kind:
                 raise GainError(f"options.{name}: must be one of {', '.join(kind)}, got {value!r}")

@@ -56,7 +56,7 @@ def verify(controller: str, gains: Gains | None = None, box: dict | None = None,
 
     ``box``: coordinates replacing the envelope's (:mod:`pneucas.lyapunov.envelope`).
     Returns a JSON-ready dict (strict JSON: non-finite numbers are replaced by None and listed
-    under ``non_finite``) with ``controller``, ``gains``, ``configuration``, ``envelope``,
+    under ``non_finite``) with ``controller``, ``gains``, ``configuration``, ``envelope``, ``notes``,
     ``claims`` (``id, holds, verdict, method, domain, assumption, detail`` + evidence),
     ``laws`` and, for DAB-SMC, ``Q``, ``sylvester_minors``, ``positive_definite``.
     """
@@ -72,7 +72,7 @@ def verify(controller: str, gains: Gains | None = None, box: dict | None = None,
     f = build_field(controller, comp, tuple(sorted(gains.options.items())))
     st = _setting(f, gains, params, env, samples, starts, seed)
     report = {"controller": controller, "gains": {"label": gains.label, **gains.values}, "compensation": comp,
-              "configuration": config, "envelope": describe(env, st.names)}
+              "configuration": config, "envelope": describe(env, st.names), "notes": _notes(config)}
     if controller == "dabsmc":
         verdicts, extra = _dabsmc(f, gains, params, env, st, config)
         report |= extra
@@ -196,6 +196,16 @@ def _dabsmc(f, gains, params, env, st, config):
 def _args(f):
     y = f.sym
     return y.k1, y.k2, y.k3, y.Gamma1, y.Gamma2, y.A, y.M
+
+
+def _notes(config) -> list[str]:
+    """What the configuration changes in the argument, said next to the verdicts."""
+    if config.get("v_smooth", 0.0) > 0:
+        return [f"v_smooth = {config['v_smooth']:g} m/s: the controller's friction model uses sqrt(v^2 + v_smooth^2) "
+                "for |v| (pneucas.controllers.dabsmc), the plant's LuGre (3.10) |v|; the identity (5.98) behind V2' "
+                "needs the two to agree, so the claims and law re-derivations that build on it are decided for a "
+                "controller whose observers (5.107)-(5.108) differ from the plant's bristle dynamics"]
+    return []
 
 
 def _assumption(config):
@@ -383,6 +393,7 @@ def summary(report: dict) -> str:
     """The report as a table, one line per claim and law (what ``pneucas verify`` prints)."""
     lines = [f"pneucas verify {report['controller']} ({report['gains']['label']}), compensation "
              f"{report['compensation']}, " + ", ".join(f"{k} {v}" for k, v in report["configuration"].items())]
+    lines += [f"  note: {n}" for n in report.get("notes", [])]
     for c in report["claims"]:
         lines.append(f"  {c['id']:<42} {c['verdict']:<23} {c['method']:<14} {_domain_text(c['domain'], report['envelope'])}")
     for law in report["laws"]:

@@ -140,9 +140,10 @@ def backstepping_N(m, g, p, F, F_rate):
     return -k3 * e3 - p_term(x_p, v, P1, P2, p) - p.A / p.M * e2 + alpha2d  # (5.80)
 
 
-def dabsmc_N(m, xi, g, p, adaptive, acceleration, variant, fhat_dot="exact"):
+def dabsmc_N(m, xi, g, p, adaptive, acceleration, variant, fhat_dot="exact", v_smooth=0.0):
     """(5.131)-(5.134): ``(N, xi_dot)``; derived law or the printed (5.131), adaptive laws per variant;
-    ``fhat_dot="exact"`` adds ``F_hat'/A`` (chain rule by hand, ``|v|' = sign(v) a``)."""
+    ``fhat_dot="exact"`` adds ``F_hat'/A`` (chain rule by hand, ``|v|' = sign(v) a``);
+    ``v_smooth > 0`` replaces ``|v|`` by ``sqrt(v^2 + v_smooth^2)``."""
     x_p, v, a_p, P1, P2, xd, xd1, xd2, xd3 = m
     k1, k2, k3, G1, G2, G3, eta = (g[n] for n in ("k1", "k2", "k3", "Gamma1", "Gamma2", "Gamma3", "eta"))
     e1, e1d = x_p - xd, v - xd1
@@ -150,7 +151,7 @@ def dabsmc_N(m, xi, g, p, adaptive, acceleration, variant, fhat_dot="exact"):
     rates = []
     if adaptive:
         z0, z1, s0, s1, s12 = xi
-        w = abs(v) / g_lugre(v, p)
+        w = soft_abs(v, v_smooth)[0] / g_lugre(v, p)
         F = s0 * z0 - s1 * w * z1 + s12 * v  # (5.97)
         sgn = 1.0 if variant == "derived" else -1.0  # printed (5.132): opposite signs
         rates = [v - e2 / p.M - w * z0,  # (5.107)
@@ -172,18 +173,27 @@ def dabsmc_N(m, xi, g, p, adaptive, acceleration, variant, fhat_dot="exact"):
         N = (p.M / p.A * (xd2 + k1 * xd1 - e1d) - lead * a - G1 * e1d - (G2 - k2) * (k1 * e1d - xd2)
              - k3 * s - eta * np.sign(s) - ph)
     if adaptive and fhat_dot == "exact":
-        N += fhat_rate(v, a, xi, rates, p) / p.A  # e3' of (5.115) keeps -F_hat'/A
+        N += fhat_rate(v, a, xi, rates, p, v_smooth) / p.A  # e3' of (5.115) keeps -F_hat'/A
     return N, rates
 
 
-def fhat_rate(v, a, xi, rates, p):
+def soft_abs(v, width):
+    """``(|v|, d|v|/dv)``, or with ``width > 0`` those of ``sqrt(v^2 + width^2)``."""
+    if width == 0:
+        return abs(v), np.sign(v)
+    r = np.sqrt(v**2 + width**2)
+    return r, v / r
+
+
+def fhat_rate(v, a, xi, rates, p, v_smooth=0.0):
     """``d/dt (s0 z0 - s1 |v|/g z1 + s12 v)`` by the product and quotient rules, ``v' = a``."""
     z0, z1, s0, s1, s12 = xi
     z0d, z1d, s0d, s1d, s12d = rates
     g = g_lugre(v, p)
     g_v = g_lugre_dv(v, p)
-    w = abs(v) / g
-    w_d = (np.sign(v) * a * g - abs(v) * g_v * a) / g**2
+    av, av_v = soft_abs(v, v_smooth)
+    w = av / g
+    w_d = (av_v * a * g - av * g_v * a) / g**2
     return s0d * z0 + s0 * z0d - s1d * w * z1 - s1 * w_d * z1 - s1 * w * z1d + s12d * v + s12 * a
 
 
@@ -269,19 +279,23 @@ def test_classic_law_matches_independent_formula(controller, compensation):
 # -- DAB-SMC -------------------------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("v_smooth", [0.0, 0.05])
 @pytest.mark.parametrize("fhat_dot", ["exact", "neglected"])
 @pytest.mark.parametrize("acceleration", ["measured", "observer"])
 @pytest.mark.parametrize("variant", ["derived", "printed"])
 @pytest.mark.parametrize("compensation", ["none", "adaptive"])
-def test_dabsmc_law_matches_independent_formula(compensation, variant, acceleration, fhat_dot):
+def test_dabsmc_law_matches_independent_formula(compensation, variant, acceleration, fhat_dot, v_smooth):
+    """``v_smooth`` 0.05 m/s: comparable to the sampled |v_p| <= 0.12 m/s, so a smoothing the law
+    ignored, or one that entered F_hat but not F_hat', would fail the 1e-9 comparison."""
     rng = np.random.default_rng(RNG_SEED + 1)
-    law = law_of("dabsmc", compensation, {"acceleration": acceleration, "variant": variant, "fhat_dot": fhat_dot})
+    law = law_of("dabsmc", compensation, {"acceleration": acceleration, "variant": variant, "fhat_dot": fhat_dot,
+                                          "v_smooth": v_smooth})
     adaptive = compensation == "adaptive"
     for _ in range(12):
         m = random_measurement(rng)
         gains = random_gains(rng, "dabsmc")
         xi = random_xi(rng, P) if adaptive else np.zeros(0)
-        N, rates = dabsmc_N(m, xi, gains, P, adaptive, acceleration, variant, fhat_dot)
+        N, rates = dabsmc_N(m, xi, gains, P, adaptive, acceleration, variant, fhat_dot, v_smooth)
         u_ref, _ = command(N, m[0], m[3], m[4], P_WIDE)
         u, xi_dot = evaluate(law, xi, m, gains, "dabsmc", P_WIDE)
         assert u == pytest.approx(u_ref, rel=1e-9, abs=1e-12)

@@ -40,6 +40,7 @@ BAD = {
                            "{path}: options.variant: must be one of derived, printed, got 'corrected'"),
     "bad-option-fhat_dot": (DAB + '[options]\nfhat_dot = "zero"\n',
                             "{path}: options.fhat_dot: must be one of exact, neglected, got 'zero'"),
+    "negative-v_smooth": (DAB + "[options]\nv_smooth = -1e-3\n", "{path}: options.v_smooth: must be >= 0, got -0.001"),
     "negative-stiffness-estimate": (DAB + "[initial]\nsigma0_hat = -5\n",
                                     "{path}: initial.sigma0_hat: must be > 0, got -5"),
     "zero-stiffness-estimate": (DAB + "[initial]\nsigma0_hat = 0.0\n",

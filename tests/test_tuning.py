@@ -17,7 +17,7 @@ import pytest
 from scipy.optimize import minimize as scipy_minimize
 from scipy.optimize import minimize_scalar
 
-from pneucas.gains import load_gains
+from pneucas.gains import load_gains, shipped
 from pneucas.integrate import horizon, rk4_step
 from pneucas.lyapunov.sylvester import sylvester
 from pneucas.params import Params
@@ -319,6 +319,9 @@ BAD_SPECS = [
     ("solver-not-a-table", "solver = 3\n" + GOOD, "solver"),
     ("smoothing-not-a-table", "smoothing = 0.1\n" + GOOD, "smoothing"),
     ("unknown-base-gains-set", _edit('base_gains = "hand"', 'base_gains = "nosuch"'), "base_gains"),
+    ("option-of-another-controller", GOOD + "[options]\nv_smooth = 1e-3\n", "options.v_smooth"),
+    ("bad-option-value", GOOD + "[options]\nk_sm = -1.0\n", "options.k_sm"),
+    ("options-not-a-table", "options = 3\n" + GOOD, "options"),
 ]
 SUBPROCESS_CASES = ("unknown-controller", "lower-above-upper", "toml-syntax-error", "missing-file")
 
@@ -338,6 +341,15 @@ def test_the_good_spec_loads(tmp_path):
     spec = load_spec(_write(tmp_path, GOOD))
     assert spec.controller == "backstepping" and list(spec.bounds) == ["k1", "k2", "k3"]
     assert spec.horizon == 0.5 and spec.weights == {"e": 1.0, "u": 1e-9, "du": 0.0}
+    assert spec.base.options["k_sm"] == shipped("backstepping", "hand").options["k_sm"] == 10000.0
+
+
+def test_spec_options_override_the_base_gains_options(tmp_path):
+    """``[options]`` replaces the named options of ``base_gains`` and keeps the others; the tuned
+    set is written with them."""
+    spec = load_spec(_write(tmp_path, GOOD + "[options]\nk_sm = 500.0\n"))
+    hand = shipped("backstepping", "hand")
+    assert spec.base.options == {**hand.options, "k_sm": 500.0} and spec.base.values == hand.values
 
 
 @pytest.mark.parametrize("cid, text, field", BAD_SPECS, ids=[_case_id(c) for c in BAD_SPECS])

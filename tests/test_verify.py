@@ -300,3 +300,18 @@ def test_dabsmc_configurations_are_verified_as_they_run(acceleration, fhat_dot):
     assert by_id["(5.134)-k3"]["holds"] == (fhat_dot == "neglected")
     assert by_id["(5.134)-k3*"]["holds"] and by_id["(5.122)"]["holds"]
     assert {law["id"]: law for law in r["laws"]}["(5.127)-pneucas"]["matches"]
+
+
+def test_dabsmc_smoothed_abs_v_breaks_the_observer_identity_and_says_so():
+    """``v_smooth > 0``: the controller's observers (5.107)-(5.108) use sqrt(v^2 + v_smooth^2)
+    where the plant's bristles use |v|, so (5.114)*, an identity with v_smooth = 0, is refuted
+    by a counterexample, and the report says why next to the verdicts."""
+    base = shipped("dabsmc").with_options(acceleration="measured")
+    verdict = {}
+    for width in (0.0, 1e-3):
+        r = verify("dabsmc", base.with_options(v_smooth=width), samples=500, starts=1)
+        _methods_sound(r)
+        verdict[width] = {c["id"]: c for c in r["claims"]}["(5.114)*"]
+        assert bool(r["notes"]) == (width > 0) and all("v_smooth" in n for n in r["notes"])
+    assert verdict[0.0]["verdict"] == "holds identically"
+    assert verdict[1e-3]["holds"] is False and verdict[1e-3]["method"] == "counterexample"

@@ -57,7 +57,7 @@ class Design:
         self.check(compensation)
         if self.name == "dabsmc":
             return dabsmc.law(m, xi, g, p, compensation == "adaptive", options["acceleration"], options["variant"],
-                              options.get("fhat_dot", dabsmc.FHAT_DOT[0]))
+                              options.get("fhat_dot", dabsmc.FHAT_DOT[0]), options.get("v_smooth", 0.0))
         fric = model_friction(m.v_p, xi["z_hat"], p, options["k_sm"]) if compensation == "model" else no_friction()
         if acceleration_observer:
             m = replace(m, a_p=((m.P1 - m.P2) * p.A - fric.F_hat) / p.M)

@@ -28,6 +28,18 @@ its own derivative.  The term is added to both variants when "exact"; the thesis
 configuration is ``variant = "printed"`` with ``fhat_dot = "neglected"``.  Without adaptation
 ``F_hat = 0`` and the option changes nothing.
 
+``|v|`` smoothed (gain option ``v_smooth``, m/s; default 0: ``|v|`` as printed).  With
+``v_smooth > 0`` the controller's friction model (``F_hat`` (5.97) and the observers (5.107)-
+(5.108), (5.110)) uses ``sqrt(v^2 + v_smooth^2)`` for ``|v|``, and ``F_hat'`` is the exact
+rate of *that* ``F_hat``, so ``s' = -k3 s - eta sign(s)`` still holds.  The reason: with
+``|v|``, ``F_hat'`` contains ``sign(v) a``, which jumps at every start from rest; on the ramp
+each restart after a hold then costs 30-40 um RMS over a second (tuned set of
+``tuning/results/dabsmc``).  The price: the controller's ``|v|/g`` is at least
+``v_smooth/g(0)`` (0.12 1/s at 1e-3 m/s), where the plant's LuGre (3.10) has 0 at rest, so the
+observers (5.107)-(5.108) relax toward 0 at rest (time constant ``g(0)/v_smooth``, 8.6 s) and
+the identity (5.98) behind ``V2'`` holds only up to that difference: ``pneucas verify`` shows
+it as the term that breaks the printed argument.
+
 Friction (compensation "adaptive").  ``F_hat = s0 z0 - s1 |v|/g z1 + s12 v`` with the
 observers (5.133) ``z0' = v - e2/M - |v|/g z0``, ``z1' = v + e2/M |v|/g - |v|/g z1`` and the
 adaptive laws obtained from (5.98) with ``s~ = s - s_hat`` (5.92):
@@ -56,11 +68,13 @@ VARIANTS = ("derived", "printed")
 FHAT_DOT = ("exact", "neglected")
 
 
-def law(m, xi: dict, g, p, adaptive: bool, acceleration: str, variant: str, fhat_dot: str = "exact") -> LawResult:
+def law(m, xi: dict, g, p, adaptive: bool, acceleration: str, variant: str, fhat_dot: str = "exact",
+        v_smooth: float = 0.0) -> LawResult:
     """DAB-SMC at one sample; ``xi`` holds :data:`ADAPTIVE_STATES` (CasADi symbols) when ``adaptive``.
 
     ``fhat_dot``: "exact" keeps ``F_hat'/A`` in the law, "neglected" drops it (5.116); the
-    signal ``F_f_hat_dot`` (N/s) is logged either way when ``adaptive``.
+    signal ``F_f_hat_dot`` (N/s) is logged either way when ``adaptive``.  ``v_smooth`` (m/s):
+    the width of the smoothed ``|v|`` in the friction model (0: ``|v|``).
     """
     x_d, xd1, xd2, xd3 = m.xd
     v = m.v_p
@@ -69,7 +83,7 @@ def law(m, xi: dict, g, p, adaptive: bool, acceleration: str, variant: str, fhat
     rates = {}
     if adaptive:
         gv = fr.lugre_g(v, p.F_C, p.F_S, p.v_s, p.sigma0)
-        w = ca.fabs(v) / gv
+        w = fr.soft_abs(v, v_smooth) / gv
         F_hat = xi["sigma0_hat"] * xi["z0_hat"] - xi["sigma1_hat"] * w * xi["z1_hat"] + xi["sigma12_hat"] * v  # (5.97)
         sign = 1.0 if variant == "derived" else -1.0
         rates = {

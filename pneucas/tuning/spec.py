@@ -8,6 +8,8 @@ Example (``tuning/dabsmc.toml``)::
     observer = "none"
     base_gains = "hand"              # shipped set ("thesis", "hand", ...) or a gain file path:
                                      # start values of tuned gains, values of the others, options
+    [options]                        # optional: override base_gains' options (pneucas.gains.OPTIONS)
+    v_smooth = 1e-3
     references = ["ramp"]
     horizon = 8.0                    # s, simulated per reference and scenario
     settle = 1.0                     # s: samples before this are not costed (the start-up
@@ -71,7 +73,7 @@ __all__ = ["TuningSpec", "SpecError", "load_spec", "FRICTION_FIELDS"]
 
 FRICTION_FIELDS = ("sigma0", "sigma1", "sigma2", "F_S", "F_C")
 _TOP = {"controller", "compensation", "friction", "observer", "base_gains", "references", "horizon", "settle", "dt",
-        "tune", "weights", "smoothing", "constraints", "scenarios", "solver", "sensors"}
+        "tune", "weights", "smoothing", "constraints", "scenarios", "solver", "sensors", "options"}
 
 
 class SpecError(ValueError):
@@ -234,7 +236,7 @@ def _from_dict(data: dict, path: Path, nominal: Params) -> TuningSpec:
     unknown = sorted(set(data) - _TOP)
     if unknown:
         raise SpecError(f"unknown key(s) {', '.join(unknown)}")
-    for section in ("tune", "weights", "smoothing", "constraints", "solver", "sensors"):
+    for section in ("tune", "weights", "smoothing", "constraints", "solver", "sensors", "options"):
         if section in data and not isinstance(data[section], dict):
             raise SpecError(f"{section}: must be a table ([{section}]), got {data[section]!r}")
     controller = data.get("controller")
@@ -256,6 +258,11 @@ def _from_dict(data: dict, path: Path, nominal: Params) -> TuningSpec:
         gains = load_gains(candidate, controller) if candidate.suffix == ".toml" else shipped(controller, base)
     except GainError as exc:
         raise SpecError(f"base_gains: {exc}") from None
+    if "options" in data:
+        try:
+            gains = gains.with_options(**data["options"])
+        except GainError as exc:  # "options.<name>: ..." already names the field
+            raise SpecError(str(exc)) from None
     refs = data.get("references", ["ramp"])
     if not isinstance(refs, list) or not refs or any(r not in REFERENCES for r in refs):
         raise SpecError(f"references: must be a non-empty list of {', '.join(REFERENCES)}, got {refs!r}")
