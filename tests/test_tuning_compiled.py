@@ -156,6 +156,20 @@ def test_verdict_names_every_term_the_tuned_set_loses():
     assert "best set on every term" in verdicts(rows)[0]
 
 
+def test_report_labels_a_friction_case_the_spec_tunes_on_as_tuned_on(tmp_path):
+    """A friction-mismatch case is held out unless the spec has that plant among its scenarios
+    for that reference: friction 0.6 on the ramp is tuned on, on the dsine (not a tuned
+    reference) and at every other factor it is held out."""
+    from pneucas.tuning.report import FRICTION_MISMATCH, held_out
+
+    spec = load_spec(_spec(tmp_path, horizon=0.2))  # scenarios: nominal, friction x 0.6; the ramp
+    rows = held_out(spec, {"start": spec.base}, draws=0, duration=0.2)
+    friction = {r["case"]: r["held_out"] for r in rows if "friction" in r["case"]}
+    assert len(friction) == 2 * len(FRICTION_MISMATCH)
+    assert friction.pop("ramp, plant friction -40 % vs the model (tuned on)") is False
+    assert all(friction.values()) and all(c.endswith("(held out)") for c in friction)
+
+
 def _tune_process(args):
     from conftest import _default_sigint, _pneucas_command
 

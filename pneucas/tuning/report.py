@@ -4,8 +4,9 @@ Cases, each simulated over the full 20 s on the exact plant with the spec's sens
 controller keeping its nominal model (only the plant is perturbed):
 
 - every reference on the nominal plant (the references not tuned on are held out);
-- every reference with the plant's friction (all of sigma0, sigma1, sigma2, F_S, F_C) 40 %
-  below and 40 % above the controller's model (held out);
+- every reference with the plant's friction (all of sigma0, sigma1, sigma2, F_S, F_C) 30, 40
+  and 50 % below and above the controller's model (held out, unless the spec tunes on that
+  plant and reference: then "tuned on");
 - ``draws`` plant parameter draws never used in tuning (mass +-20 %, friction +-30 %, uniform,
   fixed seed) on the tuned references: the median of every metric over the draws.
 
@@ -36,7 +37,7 @@ TERMS = {  # metric: (column title, format)
     "rms_du_Vps": ("RMS du/dt [V/s]", ".3g"), "mean_abs_du_V": ("mean \\|du\\| per step [V]", ".3g"),
     "sat_pct": ("at +-u_max [%]", ".3g"),
 }
-FRICTION_MISMATCH = (0.6, 1.4)  # plant friction / the controller's model friction
+FRICTION_MISMATCH = (0.5, 0.6, 0.7, 1.3, 1.4, 1.5)  # plant friction / the controller's model friction
 
 
 def metrics(res, u_max: float) -> dict:
@@ -81,10 +82,13 @@ def held_out(spec: TuningSpec, sets: dict[str, Gains], draws: int = 100, duratio
     for ref in others + list(spec.references):
         cases.append((f"{ref}, nominal plant" + (" (held out)" if ref in others else " (tuned on)"), ref in others, ref,
                       [nominal]))
+    tuned_on = [p.vector() for p in spec.plant_params()]
     for ref in others + list(spec.references):
         for f in FRICTION_MISMATCH:
             plant = nominal.replace(**{k: getattr(nominal, k) * f for k in FRICTION_FIELDS})
-            cases.append((f"{ref}, plant friction {(f - 1) * 100:+.0f} % vs the model (held out)", True, ref, [plant]))
+            held = ref in others or not any(np.array_equal(plant.vector(), t) for t in tuned_on)
+            cases.append((f"{ref}, plant friction {(f - 1) * 100:+.0f} % vs the model "
+                          f"({'held out' if held else 'tuned on'})", held, ref, [plant]))
     if draws:
         ps = parameter_draws(draws, nominal=spec.nominal)
         for ref in spec.references:
