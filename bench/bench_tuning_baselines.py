@@ -1,7 +1,7 @@
 """IPOPT with exact derivatives vs derivative-free and finite-difference baselines, same cost.
 
 One spec (by default ``tuning/dabsmc.toml``, the DAB-SMC problem: 10 tuned gains, 2 references x 3 scenarios,
-its 6 s horizon, bounds, weights and smoothing; ``--spec``/``--horizon`` change it), one smoothed
+its 20 s horizon, bounds, weights, options and smoothing; ``--spec``/``--horizon`` change it), one smoothed
 cost ``J(theta)`` from :func:`pneucas.tuning.engine.cost_function` (log gains) through the
 compiled C of :mod:`pneucas.tuning.compiled` — the same compiled simulation for all three
 methods — one start (the spec's base gains), bounds only (no Sylvester constraint, which the

@@ -1,8 +1,9 @@
 """Cost of one tuning gradient, in simulations: VM vs compiled, reverse vs forward mode, serial
 vs threaded runs (the measurements behind the choices of :mod:`pneucas.tuning.compiled`).
 
-Problem: ``tuning/dabsmc.toml`` (DAB-SMC, all 10 gains tuned, 3 scenarios per reference, 6 s at 1 ms; the
-horizon can be shortened with ``--horizon``).  For the smoothed cost of one run:
+Problem: ``tuning/dabsmc.toml`` (DAB-SMC, all 10 gains tuned, 3 scenarios per reference) over 6 s at 1 ms
+by default (``--horizon``; the spec's own is 20 s: a simulation and a reverse gradient both grow linearly with it; the
+forward-mode C source, which grows with it, is about 480 MB at 6 s).  For the smoothed cost of one run:
 
 - one simulation (the cost alone), VM and compiled;
 - the gradient in all 10 gains by reverse mode (one adjoint sweep), VM and compiled;
@@ -54,7 +55,7 @@ def timed(f, repeat):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--horizon", type=float, default=6.0, help="simulated horizon per run, s (default 6, the spec's)")
+    ap.add_argument("--horizon", type=float, default=6.0, help="simulated horizon per run, s (default 6; the spec's is 20)")
     ap.add_argument("--repeat", type=int, default=5, help="timed calls per figure (median)")
     ap.add_argument("--quick", action="store_true", help="horizon 0.2 s, 1 repeat (a smoke test)")
     args = ap.parse_args(argv)
