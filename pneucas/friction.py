@@ -57,7 +57,8 @@ def smooth_abs(v, k_sm):
 
 def soft_abs(v, width: float):
     """``|v|`` for ``width = 0``, else the smooth ``sqrt(v^2 + width^2)`` (m/s): within ``width``
-    of ``|v|`` everywhere, with the continuous derivative ``v/sqrt(v^2 + width^2)``."""
+    of ``|v|`` everywhere, with the continuous derivative ``v/sqrt(v^2 + width^2)`` (a pneucas
+    option for DAB-SMC's friction model, not in the thesis; see :mod:`pneucas.controllers.dabsmc`)."""
     return ca.fabs(v) if width == 0 else ca.sqrt(v**2 + width**2)
 
 

@@ -393,7 +393,7 @@ def summary(report: dict) -> str:
     """The report as a table, one line per claim and law (what ``pneucas verify`` prints)."""
     lines = [f"pneucas verify {report['controller']} ({report['gains']['label']}), compensation "
              f"{report['compensation']}, " + ", ".join(f"{k} {v}" for k, v in report["configuration"].items())]
-    lines += [f"  note: {n}" for n in report.get("notes", [])]
+    lines += [f"  note: {n}" for n in report["notes"]]
     for c in report["claims"]:
         lines.append(f"  {c['id']:<42} {c['verdict']:<23} {c['method']:<14} {_domain_text(c['domain'], report['envelope'])}")
     for law in report["laws"]:

@@ -33,8 +33,8 @@ configuration is ``variant = "printed"`` with ``fhat_dot = "neglected"``.  Witho
 (5.108), (5.110)) uses ``sqrt(v^2 + v_smooth^2)`` for ``|v|``, and ``F_hat'`` is the exact
 rate of *that* ``F_hat``, so ``s' = -k3 s - eta sign(s)`` still holds.  The reason: with
 ``|v|``, ``F_hat'`` contains ``sign(v) a``, which jumps at every start from rest; on the ramp
-each restart after a hold then costs 30-40 um RMS over a second (tuned set of
-``tuning/results/dabsmc``).  The price: the controller's ``|v|/g`` is at least
+each restart after a hold then costs 30-40 um RMS over a second (the 2026-12-18 tuned set,
+``docs/gains.md`` section 2).  Not in the thesis.  The price: the controller's ``|v|/g`` is at least
 ``v_smooth/g(0)`` (0.12 1/s at 1e-3 m/s), where the plant's LuGre (3.10) has 0 at rest, so the
 observers (5.107)-(5.108) relax toward 0 at rest (time constant ``g(0)/v_smooth``, 8.6 s) and
 the identity (5.98) behind ``V2'`` holds only up to that difference: ``pneucas verify`` shows

@@ -8,13 +8,13 @@ Example (``tuning/dabsmc.toml``)::
     observer = "none"
     base_gains = "hand"              # shipped set ("thesis", "hand", ...) or a gain file path:
                                      # start values of tuned gains, values of the others, options
-    [options]                        # optional: override base_gains' options (pneucas.gains.OPTIONS)
-    v_smooth = 1e-3
     references = ["ramp"]
     horizon = 8.0                    # s, simulated per reference and scenario
     settle = 1.0                     # s: samples before this are not costed (the start-up
                                      # transient; the report judges errors after 1 s); default 0
     dt = 1e-3
+    [options]                        # optional: override base_gains' options (pneucas.gains.OPTIONS)
+    v_smooth = 1e-3
     [tune]                           # tuned gains: [lower, upper]; log-parametrized
     k2 = [10.0, 1000.0]
     [weights]                        # cost = mean over runs of mean_k(e e_k^2 + u u_k^2 + du du_k^2)
