@@ -307,3 +307,27 @@ def test_settle_beyond_a_shortened_horizon_is_refused(tmp_path):
         engine.build_problem(spec)
     with pytest.raises(SpecError, match="settle"):
         engine.exact_cost(spec, spec.base)
+
+
+def test_committed_dabsmc_result_tracks_as_its_note_says():
+    """The committed ``tuning/results/dabsmc`` set, re-simulated here (20 s, exact plant, ideal
+    feedback, controller on the nominal model): RMS e after 1 s <= 6 um on both references,
+    <= 9 um (ramp) / <= 14 um (dsine) with the plant's friction 30 and 50 % off the model,
+    mean |du| <= 0.1 V per step and <= 2 % of the samples at +-5 V (issue 12's targets).  A change
+    to the plant or the law that moves these fails here until the study is re-run."""
+    from pneucas.params import Params
+    from pneucas.simulate import simulate_closed_loop
+    from pneucas.tuning.report import metrics
+    from pneucas.tuning.spec import FRICTION_FIELDS
+
+    gains = load_gains(Path(__file__).resolve().parents[1] / "tuning/results/dabsmc/gains.toml", "dabsmc")
+    assert gains.options["v_smooth"] == 1e-3 and gains.options["fhat_dot"] == "exact"
+    nominal = Params.canonical()
+    for ref, bound in (("ramp", 9e-3), ("dsine", 14e-3)):
+        for factor in (1.0, 0.5, 0.7, 1.3, 1.5):
+            plant = nominal.replace(**{k: getattr(nominal, k) * factor for k in FRICTION_FIELDS})
+            res = simulate_closed_loop("dabsmc", ref, gains, plant, "lugre", "adaptive", duration=20.0,
+                                       controller_params=nominal, backend="compiled")
+            m = metrics(res, nominal.u_max)
+            assert m["rms_e_mm"] <= (6e-3 if factor == 1.0 else bound), (ref, factor, m)
+            assert m["mean_abs_du_V"] <= 0.1 and m["sat_pct"] <= 2.0, (ref, factor, m)
