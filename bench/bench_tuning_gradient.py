@@ -1,9 +1,10 @@
 """Cost of one tuning gradient, in simulations: VM vs compiled, reverse vs forward mode, serial
 vs threaded runs (the measurements behind the choices of :mod:`pneucas.tuning.compiled`).
 
-Problem: ``tuning/dabsmc.toml`` (DAB-SMC, all 10 gains tuned, 3 scenarios per reference) over 6 s at 1 ms
-by default (``--horizon``; the spec's own is 20 s: a simulation and a reverse gradient both grow linearly with it; the
-forward-mode C source, which grows with it, is about 480 MB at 6 s).  For the smoothed cost of one run:
+Problem: ``tuning/dabsmc.toml`` (DAB-SMC, all 10 gains tuned, 3 scenarios per reference) over 6 s
+at 1 ms by default (``--horizon``; the spec's own is 20 s: a simulation and a reverse gradient both
+grow linearly with it, and so does the forward-mode C source, about 480 MB at 6 s).  For the
+smoothed cost of one run:
 
 - one simulation (the cost alone), VM and compiled;
 - the gradient in all 10 gains by reverse mode (one adjoint sweep), VM and compiled;

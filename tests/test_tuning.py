@@ -345,8 +345,7 @@ def test_the_good_spec_loads(tmp_path):
 
 
 def test_spec_options_override_the_base_gains_options(tmp_path):
-    """``[options]`` replaces the named options of ``base_gains`` and keeps the others; the tuned
-    set is written with them."""
+    """``[options]`` replaces the named options of ``base_gains`` and keeps the others."""
     spec = load_spec(_write(tmp_path, GOOD + "[options]\nk_sm = 500.0\n"))
     hand = shipped("backstepping", "hand")
     assert spec.base.options == {**hand.options, "k_sm": 500.0} and spec.base.values == hand.values
