@@ -40,14 +40,16 @@ OPTIONS = {
     "variant": ("derived", ("derived", "printed"), ("dabsmc",)),
     "fhat_dot": ("exact", ("exact", "neglected"), ("dabsmc",)),
     "v_smooth": (0.0, float, ("dabsmc",)),
+    "deadband_width": (0.0, float, ("smc", "cascade", "backstepping", "dabsmc")),
 }
 """Options: ``deadband_inverse`` pre-compensates the valve deadband (default off, as in the
-thesis); ``k_sm`` is the smoothing of (6.7) for model compensation; DAB-SMC ``acceleration``
+thesis) and ``deadband_width`` (V, > 0 only with it) smooths that inverse's jump at ``u = 0``
+(0: ``u + sign(u) u_db``), see :func:`pneucas.controllers.base.valve_command`; ``k_sm`` is the smoothing of (6.7) for model compensation; DAB-SMC ``acceleration``
 "measured" (accelerometer) or "observer" (5.134); ``variant`` "derived" or "printed" law;
 ``fhat_dot`` "exact" (the law keeps ``F_hat'/A``) or "neglected" (the printed (5.116));
 ``v_smooth`` (m/s) the width of the smoothed ``|v|`` in DAB-SMC's friction model (0: ``|v|``
 as in (5.97)), see :mod:`pneucas.controllers.dabsmc`."""
-_MAY_BE_ZERO = {"v_smooth"}
+_MAY_BE_ZERO = {"v_smooth", "deadband_width"}
 """Float options that may be 0 (0 switches the smoothing off); the others must be > 0."""
 
 INITIAL = {"sigma0_hat": "positive", "sigma1_hat": "nonnegative", "sigma12_hat": "nonnegative"}
@@ -110,6 +112,9 @@ class Gains:
                 raise GainError(f"options.{name}: must be one of {', '.join(kind)}, got {value!r}")
             opts[name] = value
         object.__setattr__(self, "options", {k: opts.get(k, v[0]) for k, v in OPTIONS.items() if self.controller in v[2]})
+        if self.options["deadband_width"] > 0 and not self.options["deadband_inverse"]:
+            raise GainError(f"options.deadband_width: {self.options['deadband_width']!r} V smooths the deadband inverse, "
+                            "which is off (set deadband_inverse = true, or remove deadband_width)")
         for name, value in self.initial.items():
             if self.controller != "dabsmc" or name not in INITIAL:
                 raise GainError(f"initial.{name}: unknown initial estimate for {self.controller}")

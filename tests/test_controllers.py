@@ -70,13 +70,14 @@ def b_branches(x_p, P1, P2, p):
     return b_plus, b_minus
 
 
-def command(N, x_p, P1, P2, p, deadband_inverse=False):
-    """``u`` realizing ``b A_v = N``: ``A_v = N/b`` with ``b`` of sign(A_v) = sign(N), (5.11), limit."""
+def command(N, x_p, P1, P2, p, deadband_inverse=False, width=0.0):
+    """``u`` realizing ``b A_v = N``: ``A_v = N/b`` with ``b`` of sign(A_v) = sign(N), (5.11), limit;
+    the deadband inverse adds ``u_db sign(u)``, or ``u_db u/sqrt(u^2 + width^2)`` when smoothed."""
     b_plus, b_minus = b_branches(x_p, P1, P2, p)
     A_v = N / (b_plus if N >= 0 else b_minus)
     u = A_v / (p.w * p.k_v)
     if deadband_inverse:
-        u += np.sign(u) * p.u_db
+        u += (np.sign(u) if width == 0 else u / math.hypot(u, width)) * p.u_db
     return float(np.clip(u, -p.u_max, p.u_max)), A_v
 
 
@@ -338,6 +339,31 @@ def command_function():
     return ca.Function("cmd", [N, x_p, P1, P2, pc], [b_plus, b_minus, A_v, u, u_inv])
 
 
+@pytest.mark.parametrize("width", [0.05, 0.2])
+def test_smoothed_deadband_inverse_is_continuous_and_leaves_a_narrower_deadband(width):
+    """``deadband_width``: ``u + u_db u/sqrt(u^2 + w^2)``, 0 at ``u = 0`` and continuous there (no
+    jump of ``2 u_db``); the command leaves the valve's deadband once ``|u| > r`` with ``r`` the
+    root of ``r + u_db r/sqrt(r^2 + w^2) = u_db`` (found here by bisection), narrower than ``u_db``."""
+    pc, pc_ns = symbolic("c")
+    N = ca.SX.sym("N")
+    meas = Measurement(0.0, 0.0, 0.0, 3e5, 3e5, (0.0, 0.0, 0.0, 0.0))
+    f = ca.Function("cmd", [N, pc], [valve_command(N, meas, pc_ns, deadband_inverse=True, width=width)[0],
+                                     valve_command(N, meas, pc_ns)[0]])
+    b_plus, b_minus = b_branches(0.0, 3e5, 3e5, P)
+    for n in (-3e8, -1e6, -1.0, 0.0, 1.0, 1e6, 3e8):
+        assert float(f(n, P.vector())[0]) == pytest.approx(command(n, 0.0, 3e5, 3e5, P, True, width)[0], rel=1e-12, abs=1e-15)
+    assert float(f(0.0, P.vector())[0]) == 0.0
+    lo, hi = 0.0, P.u_db  # the residual deadband half-width r in the raw command u
+    for _ in range(80):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if mid + P.u_db * mid / math.hypot(mid, width) < P.u_db else (lo, mid)
+    r = (lo + hi) / 2
+    assert 0 < r < P.u_db
+    n_at = r * P.w * P.k_v * b_plus  # the demand whose raw command is u = r
+    assert float(f(n_at, P.vector())[0]) == pytest.approx(P.u_db, rel=1e-9)
+    assert float(f(n_at, P.vector())[1]) == pytest.approx(r, rel=1e-9)
+
+
 def test_b_positive_and_sign_of_area_follows_demand(command_function):
     rng = np.random.default_rng(RNG_SEED + 4)
     n = 400
@@ -368,15 +394,17 @@ def test_command_limit_and_deadband_inverse_at_zero(command_function):
     assert u == -P.u_max and u_inv == -P.u_max
 
 
-def test_closed_loop_law_applies_deadband_inverse_and_limit():
-    """Through ClosedLoop.law with the canonical +-5 V: the inverse adds sign(u) u_db, then the limit."""
+@pytest.mark.parametrize("width", [0.0, 0.2])
+def test_closed_loop_law_applies_deadband_inverse_and_limit(width):
+    """Through ClosedLoop.law with the canonical +-5 V: the inverse adds sign(u) u_db (or its
+    smoothed form, option ``deadband_width``), then the limit."""
     rng = np.random.default_rng(RNG_SEED + 5)
-    law = law_of("backstepping", "none", {"deadband_inverse": True})
+    law = law_of("backstepping", "none", {"deadband_inverse": True, "deadband_width": width})
     clipped = inside = 0
     for _ in range(30):
         m, gains = random_measurement(rng), random_gains(rng, "backstepping")
         N = backstepping_N(m, gains, P, 0.0, lambda a: 0.0)
-        u_ref, _ = command(N, m[0], m[3], m[4], P, deadband_inverse=True)
+        u_ref, _ = command(N, m[0], m[3], m[4], P, deadband_inverse=True, width=width)
         u = evaluate(law, np.zeros(0), m, gains, "backstepping", P)[0]
         assert u == pytest.approx(u_ref, rel=1e-9)
         clipped += abs(u) == P.u_max

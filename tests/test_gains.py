@@ -33,7 +33,8 @@ BAD = {
     "zero-divisor-phi": (SMC.replace("phi = 200.0", "phi = 0.0"), "{path}: gains.phi: must be > 0, got 0.0"),
     "zero-divisor-gamma": (DAB.replace("gamma0 = 1e-7", "gamma0 = 0"), "{path}: gains.gamma0: must be > 0, got 0"),
     "unknown-option": (SMC + '[options]\nacceleration = "measured"\n',
-                       "{path}: options.acceleration: unknown option for smc (expected deadband_inverse, k_sm)"),
+                       "{path}: options.acceleration: unknown option for smc (expected deadband_inverse, k_sm, "
+                       "deadband_width)"),
     "bad-option-choice": (DAB + '[options]\nacceleration = "guess"\n',
                           "{path}: options.acceleration: must be one of measured, observer, got 'guess'"),
     "bad-option-variant": (DAB + '[options]\nvariant = "corrected"\n',
@@ -49,6 +50,11 @@ BAD = {
                                   "{path}: initial.sigma12_hat: must be >= 0, got -1.0"),
     "bad-option-bool": (SMC + "[options]\ndeadband_inverse = 1\n",
                         "{path}: options.deadband_inverse: must be true or false, got 1"),
+    "negative-deadband_width": (SMC + "[options]\ndeadband_inverse = true\ndeadband_width = -0.2\n",
+                                "{path}: options.deadband_width: must be >= 0, got -0.2"),
+    "deadband_width-without-inverse": (SMC + "[options]\ndeadband_width = 0.2\n",
+                                       "{path}: options.deadband_width: 0.2 V smooths the deadband inverse, which is "
+                                       "off (set deadband_inverse = true, or remove deadband_width)"),
     "bad-option-k_sm": (SMC + "[options]\nk_sm = -5.0\n", "{path}: options.k_sm: must be > 0, got -5.0"),
     "unknown-controller": (SMC.replace('"smc"', '"pid"'),
                            "{path}: controller: unknown controller 'pid'; expected one of smc, cascade, backstepping, "

@@ -91,17 +91,19 @@ def control_gain(N, b_plus, b_minus):
     return ca.if_else(N >= 0, b_plus, b_minus)
 
 
-def valve_command(N, m: Measurement, p: SimpleNamespace, deadband_inverse: bool = False):
+def valve_command(N, m: Measurement, p: SimpleNamespace, deadband_inverse: bool = False, width: float = 0.0):
     """``(u, A_v)``: the voltage realizing the demanded ``b A_v = N`` (5.11), limited to ``+-u_max``.
 
     With ``deadband_inverse`` the valve deadband is pre-compensated, ``u + sign(u) u_db``
-    (off by default, as in the thesis).
+    (off by default, as in the thesis); with ``width > 0`` (V) the jump is smoothed,
+    ``u + u_db u / sqrt(u^2 + width^2)`` (a pneucas option: continuous in ``u``, leaving a
+    residual deadband narrower than ``u_db``).
     """
     _, b_plus, b_minus = pneumatic_terms(m, p)
     A_v = N / control_gain(N, b_plus, b_minus)
     u = A_v / (p.w * p.k_v)  # (5.11)
     if deadband_inverse:
-        u = u + ca.sign(u) * p.u_db
+        u = u + (ca.sign(u) if width == 0 else u / ca.sqrt(u**2 + width**2)) * p.u_db
     return valve.limit_input(u, p.u_max), A_v
 
 

@@ -155,7 +155,8 @@ def _law_function(d, compensation, options, acc_observer, g, g_ns, pc, pc_ns) ->
     meas = Measurement(m[0], m[1], m[2], m[3], m[4], tuple(m[5 + i] for i in range(4)))
     res = d.evaluate(meas, {n: xi[i] for i, n in enumerate(states)}, g_ns, pc_ns, compensation, options,
                      acceleration_observer=acc_observer)
-    u, A_v = valve_command(res.N, meas, pc_ns, options.get("deadband_inverse", False))
+    u, A_v = valve_command(res.N, meas, pc_ns, options.get("deadband_inverse", False),
+                             options.get("deadband_width", 0.0))
     sig_names = tuple(sorted(res.signals))
     xi_dot = ca.vertcat(*[res.state_rates[n] for n in states]) if states else ca.SX(0, 1)
     names = ["xi", "m", "g", "p_ctrl"]
