@@ -331,3 +331,52 @@ def test_committed_dabsmc_result_tracks_as_its_note_says():
             m = metrics(res, nominal.u_max)
             assert m["rms_e_mm"] <= (6e-3 if factor == 1.0 else bound), (ref, factor, m)
             assert m["mean_abs_du_V"] <= 0.1 and m["sat_pct"] <= 2.0, (ref, factor, m)
+
+
+OVERFLOWING = """\
+controller = "dabsmc"
+compensation = "adaptive"
+base_gains = "hand"
+references = ["dsine"]
+horizon = 14.0
+[options]
+v_smooth = 1e-3
+deadband_inverse = true
+deadband_width = 0.05
+[tune]
+k1 = [5.0, 1000.0]
+k2 = [5.0, 1000.0]
+[[scenarios]]
+name = "friction 40 % below the model"
+friction = 0.6
+[smoothing]
+delta = 0.01
+homotopy = [0.003]
+[solver]
+polish = {polish}
+polish_step = 0.3
+"""
+
+
+@pytest.mark.parametrize("polish", [0, 12])
+def test_a_start_whose_gradient_overflows_skips_ipopt_and_says_so(tmp_path, polish):
+    """The hand set with the smoothed deadband inverse chatters on the decreasing sine with 40 %
+    less friction: over 14 s the smoothed cost is finite but its reverse-mode gradient is not
+    (measured: 1e75 at 3 s, 1e126 at 4 s, NaN at 14 s).  ``tune`` says so for each width, runs
+    no IPOPT, and the result is the polish's — tuned only when the exact cost went down."""
+    path = tmp_path / "s.toml"
+    path.write_text(OVERFLOWING.format(polish=polish), encoding="utf-8")
+    spec = load_spec(path)
+    lines = []
+    if not polish:
+        with pytest.raises(engine.TuningError, match="did not go down"):
+            engine.tune(spec, lines.append, backend="vm")
+    else:
+        res = engine.tune(spec, lines.append, backend="vm")
+        assert res.improved and res.success and res.iterations == 0 and res.polish_evaluations == polish
+        assert res.exact_final < res.exact_start
+        assert "IPOPT not run" in res.gains.label and "best point: polish" in res.gains.label
+        assert [st["status"] for st in res.stages] == [engine.NO_GRADIENT] * 2
+    skipped = [ln for ln in lines if engine.NO_GRADIENT in ln]
+    assert len(skipped) == 2 and all("IPOPT not run at this width" in ln and "14 s horizon" in ln for ln in skipped)
+    assert not any(ln.startswith("iter ") for ln in lines)  # IPOPT never iterated

@@ -9,8 +9,10 @@ on: the start-up transient is not costed), divided by its value at the start.
 *Single shooting*: the cost is one CasADi expression of the gains through the whole RK4
 horizon (``mapaccum``), differentiated exactly by CasADi's reverse-mode AD.  Multiple shooting
 would add the closed-loop state at every sample as variables and defect constraints — tens of
-thousands of variables for a handful of gains — without helping here: the loop is stable at the
-start, so the single-shooting gradient is well conditioned.  IPOPT minimizes
+thousands of variables for a handful of gains.  Single shooting needs the loop linearized
+along the start run to be stable; where it is not (a loop that chatters: the sensitivities to the
+gains grow without bound over the horizon and the gradient overflows), :func:`tune` says so and
+does not run IPOPT at that width.  IPOPT minimizes
 ``log(J/J_start)`` (same minimizer, tolerances relative to the cost) with the exact gradient
 and a limited-memory Hessian.
 
@@ -29,8 +31,9 @@ cost (the surrogate removes most of the chattering in du/dt), so the exact-plant
 IPOPT iterate is evaluated too and the best exact point is the result; IPOPT stops after
 ``patience`` iterations without a new exact best (by 1 %); while the exact cost is not below the
 start's, IPOPT continues at the smaller widths of ``homotopy``; Nelder-Mead then polishes on
-the exact plant (``polish`` evaluations).  A set whose exact cost is not below the start's is
-never returned as tuned.
+the exact plant (``polish`` evaluations, start simplex ``polish_step``), the whole search when
+no width gave a finite gradient.  A set whose exact cost is not below the start's is never
+returned as tuned.
 
 Ctrl-C.  CasADi swallows exceptions raised inside callbacks (IPOPT then ends with
 "NonIpopt_Exception_Thrown"), so while IPOPT runs SIGINT only sets a flag, read by the
@@ -451,9 +454,10 @@ class _Search:
         return value
 
 
-def _polish(search: _Search, spec: TuningSpec, budget: int) -> int:
-    """Nelder-Mead on the exact-plant cost from the best point so far, within the log-bounds and
-    (DAB-SMC) the Sylvester constraint (infeasible points cost ``inf``); returns evaluations."""
+def _polish(search: _Search, spec: TuningSpec, budget: int, step: float) -> int:
+    """Nelder-Mead on the exact-plant cost from the best point so far (start simplex: each
+    log-gain moved by ``step``), within the log-bounds and (DAB-SMC) the Sylvester constraint
+    (infeasible points cost ``inf``); returns evaluations."""
     from scipy.optimize import minimize as nelder_mead
 
     p, count = search.p, [0]
@@ -466,13 +470,13 @@ def _polish(search: _Search, spec: TuningSpec, budget: int) -> int:
 
     start = search.best[0]
     nelder_mead(f, start, method="Nelder-Mead", bounds=list(zip(p.lbx, p.ubx)),
-                options={"maxfev": budget, "initial_simplex": _simplex(start, p.lbx, p.ubx), "xatol": 1e-4, "fatol": 0.0})
+                options={"maxfev": budget, "initial_simplex": _simplex(start, p.lbx, p.ubx, step), "xatol": 1e-4, "fatol": 0.0})
     return count[0]
 
 
-def _simplex(x, lbx, ubx, step: float = 0.05):
-    """Nelder-Mead start simplex: ``x`` and ``x`` with each log-gain moved by ``step`` (5 %)
-    towards the inside of its bounds."""
+def _simplex(x, lbx, ubx, step: float):
+    """Nelder-Mead start simplex: ``x`` and ``x`` with each log-gain moved by ``step`` (0.05: a
+    gain 5 % up) towards the inside of its bounds."""
     pts = [np.asarray(x, dtype=float)]
     for i in range(len(x)):
         y = pts[0].copy()
@@ -488,7 +492,9 @@ def tune(spec: TuningSpec, progress: Callable[[str], None] = lambda s: None, bes
     IPOPT minimizes the smoothed cost at ``delta``, then, while the exact-plant cost of the best
     iterate is not below the start's or IPOPT failed, from the best exact point at the smaller
     widths of ``smoothing.homotopy``; finally Nelder-Mead polishes on the exact plant
-    (``solver.polish`` evaluations).
+    (``solver.polish`` evaluations).  A width whose smoothed cost has a non-finite gradient at
+    its start point is skipped (:data:`NO_GRADIENT`, said in ``progress``); when every width is,
+    the polish alone is the result, labelled "IPOPT not run".
 
     Raises :class:`TuningError` when IPOPT fails or the exact-plant cost of the result is not
     below the start's, :class:`TuningInterrupted` on Ctrl-C; with ``best_so_far`` these return
@@ -507,6 +513,15 @@ def tune(spec: TuningSpec, progress: Callable[[str], None] = lambda s: None, bes
             J = _at_width(problem, delta)
             ratio0 = float(J(x)) / search.exact(x, search.best[2])
             progress(f"IPOPT at smoothing width delta = {delta:g}: smoothed/exact cost at its start {ratio0:.3f}")
+            gradient = np.asarray(J.factory("grad", ["theta"], ["grad:J:theta"])(x)).ravel()
+            if not np.all(np.isfinite(gradient)):
+                progress(f"delta = {delta:g}: {NO_GRADIENT} (the cost is; {np.sum(~np.isfinite(gradient))} of "
+                         f"{gradient.size} components are not): the sensitivities of the closed loop to the gains "
+                         f"overflow over the {spec.horizon:g} s horizon (the loop linearized along the run is unstable, "
+                         "as in a loop that chatters); IPOPT not run at this width")
+                stages.append({"delta": delta, "status": NO_GRADIENT, "iterations": 0, "ratio_start": ratio0,
+                               "ratio_end": ratio0, "best_exact": search.best[1]})
+                continue
             m = minimize(J, x, problem.lbx, problem.ubx, problem.constraints, spec.sylvester_margin, spec.max_iter,
                          spec.ipopt, progress, search.monitor(f"delta {delta:g}", spec.patience))
             search.iterations += m.iterations
@@ -522,7 +537,7 @@ def tune(spec: TuningSpec, progress: Callable[[str], None] = lambda s: None, bes
             x = search.best[0]  # not lower yet, or IPOPT failed (e.g. Invalid_Number_Detected): next width
         if spec.polish:
             before = search.best[1]
-            polish_evals = _polish(search, spec, spec.polish)
+            polish_evals = _polish(search, spec, spec.polish, spec.polish_step)
             progress(f"Nelder-Mead polish on the exact plant: {polish_evals} evaluations, exact cost "
                      f"{before:.6e} -> {search.best[1]:.6e}")
     except KeyboardInterrupt:
@@ -533,6 +548,10 @@ def tune(spec: TuningSpec, progress: Callable[[str], None] = lambda s: None, bes
             raise TuningInterrupted(f"{where}; no gains written" + (" (use --best-so-far to keep it)" if search else "")) from None
         return _result(spec, search, m, stages, polish_evals, t0, interrupted=where)
     return _result(spec, search, m, stages, polish_evals, t0, best_so_far=best_so_far)
+
+
+NO_GRADIENT = "the smoothed cost's gradient at the start point is not finite"
+"""Stage status when IPOPT is not run: it would stop at once with Invalid_Number_Detected."""
 
 
 def _at_width(problem: Problem, delta: float) -> ca.Function:
@@ -549,7 +568,10 @@ def _result(spec, search: _Search, m: Minimum | None, stages, polish_evals, t0, 
     exact_start = float(p.exact(p.theta0))
     status = "Interrupted" if interrupted else (m.status if m is not None else "not run")
     improved = exact_final < exact_start
-    converged = m is not None and m.success
+    skipped = bool(stages) and all(st["status"] == NO_GRADIENT for st in stages)  # IPOPT never ran
+    converged = skipped or (m is not None and m.success)
+    if skipped:
+        status = f"not run ({NO_GRADIENT} at every width)"
     if not interrupted and not best_so_far:
         if not converged:
             raise TuningError(f"IPOPT did not converge ({status}); rerun with --best-so-far to keep the best iterate")
@@ -565,7 +587,7 @@ def _result(spec, search: _Search, m: Minimum | None, stages, polish_evals, t0, 
     elif not converged:
         label = f"best so far (IPOPT: {status}), exact-plant cost below the start's"
     else:
-        label = f"IPOPT: {status}"
+        label = f"IPOPT {status}" if skipped else f"IPOPT: {status}"
     gains = _gains(spec, theta, f"{label}; best point: {where}")
     return TuningResult(gains, status, converged and improved and not interrupted, search.iterations,
                         float(p.smoothed(p.theta0, spec.delta)), float(p.smoothed(theta, spec.delta)), exact_start,

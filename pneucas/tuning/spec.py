@@ -39,6 +39,7 @@ Example (``tuning/dabsmc.toml``)::
     patience = 10                    # stop IPOPT after 10 iterations without a new best exact-plant
                                      # cost (0: never)
     polish = 60                      # Nelder-Mead evaluations on the exact plant at the end (0: none)
+    polish_step = 0.05               # its start simplex: each log-gain moved by this (0.05: 5 %)
     [solver.ipopt]                   # passed to IPOPT as ipopt.<name>
     tol = 1e-6
 
@@ -106,6 +107,7 @@ class TuningSpec:
     sensors: Sensors = IDEAL
     nominal: Params = field(default_factory=Params.canonical)
     settle: float = 0.0
+    polish_step: float = 0.05
 
     @property
     def first_costed(self) -> int:
@@ -318,8 +320,10 @@ def _from_dict(data: dict, path: Path, nominal: Params) -> TuningSpec:
     ipopt = solver.pop("ipopt", {})
     max_iter = solver.pop("max_iter", 30)
     polish, patience = solver.pop("polish", 0), solver.pop("patience", 0)
+    polish_step = _num("solver.polish_step", solver.pop("polish_step", 0.05))
     if solver:
-        raise SpecError(f"solver.{sorted(solver)[0]}: unknown key (expected max_iter, patience, polish, [solver.ipopt])")
+        raise SpecError(f"solver.{sorted(solver)[0]}: unknown key (expected max_iter, patience, polish, polish_step, "
+                        "[solver.ipopt])")
     if isinstance(max_iter, bool) or not isinstance(max_iter, int) or max_iter < 1:
         raise SpecError(f"solver.max_iter: must be a positive integer, got {max_iter!r}")
     for key, value in (("polish", polish), ("patience", patience)):
@@ -346,7 +350,7 @@ def _from_dict(data: dict, path: Path, nominal: Params) -> TuningSpec:
         data.get("observer", "none"), tuple(refs), horizon, dt, weights, delta, tuple(homotopy),
         _num("constraints.sylvester_margin", data.get("constraints", {}).get("sylvester_margin", 1e-3)),
         tuple(scenarios), max_iter, patience, polish, dict(ipopt), str(path), _sensors(data.get("sensors"), path), nominal,
-        settle)
+        settle, polish_step)
 
 
 def _sensors(table, path: Path) -> Sensors:
