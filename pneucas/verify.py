@@ -19,7 +19,7 @@ from fractions import Fraction
 import casadi as ca
 import numpy as np
 
-from .controllers.base import Measurement, pneumatic_terms
+from .controllers.base import Measurement, pneumatic_terms, residual_deadband
 from .gains import _DIVISORS, Gains, shipped
 from .lyapunov.check import ALL_STATES, Claim, Setting, Verdict, decide
 from .lyapunov.claims import (backstepping_claims, cascade_claims, dabsmc_claims, dabsmc_errors, dabsmc_residual,
@@ -72,7 +72,7 @@ def verify(controller: str, gains: Gains | None = None, box: dict | None = None,
     f = build_field(controller, comp, tuple(sorted(gains.options.items())))
     st = _setting(f, gains, params, env, samples, starts, seed)
     report = {"controller": controller, "gains": {"label": gains.label, **gains.values}, "compensation": comp,
-              "configuration": config, "envelope": describe(env, st.names), "notes": _notes(config)}
+              "configuration": config, "envelope": describe(env, st.names), "notes": _notes(config, params)}
     if controller == "dabsmc":
         verdicts, extra = _dabsmc(f, gains, params, env, st, config)
         report |= extra
@@ -198,14 +198,20 @@ def _args(f):
     return y.k1, y.k2, y.k3, y.Gamma1, y.Gamma2, y.A, y.M
 
 
-def _notes(config) -> list[str]:
+def _notes(config, params) -> list[str]:
     """What the configuration changes in the argument, said next to the verdicts."""
+    notes = []
+    if config.get("deadband_width", 0.0) > 0:
+        notes.append(f"deadband_width = {config['deadband_width']:g} V: the verdicts are for the design model, which has "
+                     "no valve deadband (pneucas.lyapunov.field); this controller's smoothed inverse leaves a residual "
+                     f"deadband of +-{residual_deadband(params.u_db, config['deadband_width']):.3g} V in the loop, where "
+                     "the valve does not realize the law's demand")
     if config.get("v_smooth", 0.0) > 0:
-        return [f"v_smooth = {config['v_smooth']:g} m/s: the controller's friction model uses sqrt(v^2 + v_smooth^2) "
+        notes.append(f"v_smooth = {config['v_smooth']:g} m/s: the controller's friction model uses sqrt(v^2 + v_smooth^2) "
                 "for |v| (pneucas.controllers.dabsmc), the plant's LuGre (3.10) |v|; the identity (5.98) behind V2' "
                 "needs the two to agree, so the claims and law re-derivations that build on it are decided for a "
-                "controller whose observers (5.107)-(5.108) differ from the plant's bristle dynamics"]
-    return []
+                "controller whose observers (5.107)-(5.108) differ from the plant's bristle dynamics")
+    return notes
 
 
 def _assumption(config):

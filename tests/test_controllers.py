@@ -20,6 +20,7 @@ import pytest
 from pneucas import friction as fr
 from pneucas.closedloop import build_closed_loop
 from pneucas.controllers import Measurement, design, valve_command
+from pneucas.controllers.base import residual_deadband
 from pneucas.controllers.base import pneumatic_terms
 from pneucas.controllers.friction_comp import model_friction
 from pneucas.gains import OPTIONS
@@ -343,7 +344,8 @@ def command_function():
 def test_smoothed_deadband_inverse_is_continuous_and_leaves_a_narrower_deadband(width):
     """``deadband_width``: ``u + u_db u/sqrt(u^2 + w^2)``, 0 at ``u = 0`` and continuous there (no
     jump of ``2 u_db``); the command leaves the valve's deadband once ``|u| > r`` with ``r`` the
-    root of ``r + u_db r/sqrt(r^2 + w^2) = u_db`` (found here by bisection), narrower than ``u_db``."""
+    root of ``r + u_db r/sqrt(r^2 + w^2) = u_db`` (found here by bisection; ``residual_deadband``
+    by Brent's method), narrower than ``u_db``."""
     pc, pc_ns = symbolic("c")
     N = ca.SX.sym("N")
     meas = Measurement(0.0, 0.0, 0.0, 3e5, 3e5, (0.0, 0.0, 0.0, 0.0))
@@ -358,7 +360,7 @@ def test_smoothed_deadband_inverse_is_continuous_and_leaves_a_narrower_deadband(
         mid = (lo + hi) / 2
         lo, hi = (mid, hi) if mid + P.u_db * mid / math.hypot(mid, width) < P.u_db else (lo, mid)
     r = (lo + hi) / 2
-    assert 0 < r < P.u_db
+    assert 0 < r < P.u_db and residual_deadband(P.u_db, width) == pytest.approx(r, rel=1e-12)
     n_at = r * P.w * P.k_v * b_plus  # the demand whose raw command is u = r
     assert float(f(n_at, P.vector())[0]) == pytest.approx(P.u_db, rel=1e-9)
     assert float(f(n_at, P.vector())[1]) == pytest.approx(r, rel=1e-9)

@@ -315,3 +315,15 @@ def test_dabsmc_smoothed_abs_v_breaks_the_observer_identity_and_says_so():
         assert bool(r["notes"]) == (width > 0) and all("v_smooth" in n for n in r["notes"])
     assert verdict[0.0]["verdict"] == "holds identically"
     assert verdict[1e-3]["holds"] is False and verdict[1e-3]["method"] == "counterexample"
+
+
+def test_dabsmc_deadband_width_leaves_the_verdicts_and_says_what_they_do_not_see():
+    """The smoothed deadband inverse acts after the law's demand, outside the design model (no
+    deadband): every verdict equals the one without it, and a note names the residual deadband
+    (+-0.0814 V for u_db = 0.55 V, width 0.05 V: the root of r + u_db r/sqrt(r^2 + w^2) = u_db)."""
+    base = shipped("dabsmc").with_options(acceleration="measured")
+    plain = verify("dabsmc", base, samples=300, starts=1)
+    smooth = verify("dabsmc", base.with_options(deadband_inverse=True, deadband_width=0.05), samples=300, starts=1)
+    assert [(c["id"], c["verdict"]) for c in smooth["claims"]] == [(c["id"], c["verdict"]) for c in plain["claims"]]
+    assert plain["notes"] == [] and len(smooth["notes"]) == 1
+    assert "deadband_width = 0.05 V" in smooth["notes"][0] and "+-0.0814 V" in smooth["notes"][0]

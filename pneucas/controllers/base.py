@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from types import SimpleNamespace
 
 import casadi as ca
+import numpy as np
 
 from ..plant import chamber, flow, valve
 
@@ -105,6 +106,18 @@ def valve_command(N, m: Measurement, p: SimpleNamespace, deadband_inverse: bool 
     if deadband_inverse:
         u = u + (ca.sign(u) if width == 0 else u / ca.sqrt(u**2 + width**2)) * p.u_db
     return valve.limit_input(u, p.u_max), A_v
+
+
+def residual_deadband(u_db: float, width: float) -> float:
+    """Half-width (V, of the command before the inverse) of the deadband that the smoothed
+    inverse of :func:`valve_command` leaves: the root ``r`` of ``r + u_db r/sqrt(r^2 + width^2)
+    = u_db`` (0 for ``width = 0``: the sign form cancels the deadband; 0.081 V for the canonical
+    ``u_db = 0.55 V`` and ``width = 0.05 V``)."""
+    if width == 0 or u_db == 0:
+        return 0.0
+    from scipy.optimize import brentq
+
+    return float(brentq(lambda r: r + u_db * r / np.hypot(r, width) - u_db, 0.0, u_db, xtol=1e-15))
 
 
 def measured_acceleration(x, p: SimpleNamespace, friction: str):
