@@ -24,8 +24,11 @@ is counted separately, and IPOPT's counts are read from the solver's own statist
 Reported: wall and CPU time, simulations (a gradient also as its cost in simulations, measured
 here), final smoothed cost (and the exact-plant cost of the final gains), the ratios vs IPOPT,
 and the time each method needed to first reach the other's final cost.  Targets: IPOPT reaches
-an equal or lower cost in at most a tenth of the baseline's wall time, and reaches Nelder-Mead's
-final cost at least 5x sooner than Nelder-Mead does.  Timing depends on the machine and its
+an equal or lower cost, below the start's, in at most a tenth of the baseline's wall time, and
+reaches Nelder-Mead's final cost at least 5x sooner than Nelder-Mead does.  A start whose
+gradient is not finite is said in one line (the default problem's, since the spec pre-compensates
+the valve deadband: its hand start chatters and the sensitivities overflow; a copy of the spec
+without ``deadband_inverse``/``deadband_width``, passed as ``--spec``, is the problem where IPOPT runs).  Timing depends on the machine and its
 load: compare ratios.
 
 Times are CPU (``time.process_time``) and wall; ratios of both are printed as ``ratio`` lines.
@@ -153,7 +156,7 @@ def main(argv=None) -> int:
         grad = J.factory("grad", ["theta"], ["grad:J:theta"])
         grad(theta0)  # build the derivative once for the timing below
         t0 = time.perf_counter()
-        grad(theta0)
+        g0 = np.asarray(grad(theta0)).ravel()
         one_grad = time.perf_counter() - t0
 
         print(f"spec: {args.spec} with horizon {spec.horizon} s: {spec.controller}, "
@@ -162,6 +165,11 @@ def main(argv=None) -> int:
               f"max_iter {spec.max_iter}")
         print(f"cost build {build:.2f} s (code generation and compilation, no compilation on a cache hit); one simulation (J) {one:.3f} s; one exact gradient {one_grad:.3f} s "
               f"({one_grad / one:.1f} simulations); start cost {J0:.6e}; {load_average()}")
+        if not np.all(np.isfinite(g0)):
+            print(f"the exact gradient of the smoothed cost at the start is not finite ({np.sum(~np.isfinite(g0))} of "
+                  f"{g0.size} components; the cost is {J0:.6e}): the closed loop's sensitivities to the gains overflow "
+                  f"over the {spec.horizon:g} s horizon, so IPOPT stops at once (Invalid_Number_Detected) and "
+                  "`pneucas tune` does not run it")
 
         results = [run_ipopt(spec, J, theta0, lbx, ubx)]
         results.append(run_scipy("scipy Nelder-Mead", "Nelder-Mead", J, theta0, lbx, ubx, args.maxfev))
@@ -210,7 +218,7 @@ def main(argv=None) -> int:
         lower = ip["final"] <= r["final"] * (1 + 1e-9)
         reach = "never" if t_ip is None else f"{t_ip:.2f} s"
         base_reach = "never" if t_base is None else f"{t_base:.2f} s"
-        met = lower and ip["wall"] <= r["wall"] / 10
+        met = lower and ip["final"] < J0 and ip["wall"] <= r["wall"] / 10  # no progress at all meets nothing
         met_all &= met
         print(f"vs {r['name']}: IPOPT final cost {'<=' if lower else '>'} baseline's "
               f"({ip['final']:.6e} vs {r['final']:.6e}); IPOPT wall {ip['wall']:.2f} s vs {r['wall']:.2f} s "

@@ -311,10 +311,12 @@ def test_settle_beyond_a_shortened_horizon_is_refused(tmp_path):
 
 def test_committed_dabsmc_result_tracks_as_its_note_says():
     """The committed ``tuning/results/dabsmc`` set, re-simulated here (20 s, exact plant, ideal
-    feedback, controller on the nominal model): RMS e after 1 s <= 6 um on both references,
-    <= 9 um (ramp) / <= 14 um (dsine) with the plant's friction 30 and 50 % off the model,
-    mean |du| <= 0.1 V per step and <= 2 % of the samples at +-5 V (issue 12's targets).  A change
-    to the plant or the law that moves these fails here until the study is re-run."""
+    feedback, controller on the nominal model): RMS e after 1 s <= 6 um and max |e| after 1 s
+    <= 35 um on both references, <= 9 um (ramp) / <= 14 um (dsine) RMS with the plant's friction
+    30 and 50 % off the model, mean |du| <= 0.1 V per step and <= 2 % of the samples at +-5 V
+    (issue 12's targets; the committed set also keeps max |e| <= 35 um in the friction cases:
+    28.5 um at worst).  A change to the plant or the law that moves these fails here until the
+    study is re-run."""
     from pneucas.params import Params
     from pneucas.simulate import simulate_closed_loop
     from pneucas.tuning.report import metrics
@@ -322,6 +324,7 @@ def test_committed_dabsmc_result_tracks_as_its_note_says():
 
     gains = load_gains(Path(__file__).resolve().parents[1] / "tuning/results/dabsmc/gains.toml", "dabsmc")
     assert gains.options["v_smooth"] == 1e-3 and gains.options["fhat_dot"] == "exact"
+    assert gains.options["deadband_inverse"] and gains.options["deadband_width"] == 0.05
     nominal = Params.canonical()
     for ref, bound in (("ramp", 9e-3), ("dsine", 14e-3)):
         for factor in (1.0, 0.5, 0.7, 1.3, 1.5):
@@ -329,7 +332,7 @@ def test_committed_dabsmc_result_tracks_as_its_note_says():
             res = simulate_closed_loop("dabsmc", ref, gains, plant, "lugre", "adaptive", duration=20.0,
                                        controller_params=nominal, backend="compiled")
             m = metrics(res, nominal.u_max)
-            assert m["rms_e_mm"] <= (6e-3 if factor == 1.0 else bound), (ref, factor, m)
+            assert m["rms_e_mm"] <= (6e-3 if factor == 1.0 else bound) and m["max_e_mm"] <= 35e-3, (ref, factor, m)
             assert m["mean_abs_du_V"] <= 0.1 and m["sat_pct"] <= 2.0, (ref, factor, m)
 
 

@@ -143,7 +143,8 @@ def write_report(path, spec: TuningSpec, result, rows: list[dict], figure_path=N
                f"{st['best_exact']:.6e}" for st in result.stages],
              f"- smoothed cost (delta {spec.delta:g}): start {result.cost_start:.6e}, final {result.cost_final:.6e}",
              f"- exact-plant cost: start {result.exact_start:.6e}, final {result.exact_final:.6e} "
-             f"({'lower' if lower else 'NOT lower'} by {abs(result.exact_final / result.exact_start - 1) * 100:.1f} %)",
+             f"({'lower' if lower else 'NOT lower'} by {abs(result.exact_final / result.exact_start - 1) * 100:.4g} %, "
+             f"ratio {result.exact_final / result.exact_start:.4g})",
              "- tuned gains: " + ", ".join(f"{k} = {result.gains.values[k]:.6g}" for k in spec.bounds),
              f"- start gains ({spec.base.label}): " + ", ".join(f"{k} = {spec.base.values[k]:.6g}" for k in spec.bounds),
              "", "## Exact plant, before/after and held-out cases (errors after 1 s)", "",
