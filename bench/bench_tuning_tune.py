@@ -5,10 +5,14 @@ The problem is the spec as it was at commit ``ebc2076`` (ramp, 6 s, nominal and 
 scenario, 6 gains), the same for both paths.  "Before" is the package as of that commit (``git
 archive`` into a temporary folder: VM cost and gradient through ``mapaccum``, IPOPT to
 convergence, exact plant evaluated once at the end).  "Now" is this worktree on the same spec
-plus today's ``patience``/``homotopy``/``polish`` settings of ``tuning/dabsmc.toml``: compiled
-cost and reverse gradient, exact-plant monitor, homotopy and Nelder-Mead polish; once with an
-empty compile cache (``PNEUCAS_CACHE_DIR`` a fresh folder: code generation and compilation
-included) and once more with that cache warm.  Each run is a real ``pneucas tune`` process;
+plus today's ``patience``/``homotopy``/``polish`` settings of ``tuning/dabsmc_rig.toml`` (the
+DAB-SMC study whose pipeline IPOPT runs in: patience 3, homotopy [0.003, 0.001], polish 150, as
+``tuning/dabsmc.toml`` had until it pre-compensated the deadband): compiled cost and reverse
+gradient, exact-plant monitor, homotopy and Nelder-Mead polish; once with an empty compile cache
+(``PNEUCAS_CACHE_DIR`` a fresh folder: code generation and compilation included) and once more
+with that cache warm.  One more warm run takes the settings of today's ``tuning/dabsmc.toml``
+(polish 400: sized for a start where IPOPT cannot run and the polish is the whole search), for
+reference; the target is judged on the first warm run.  Each run is a real ``pneucas tune`` process;
 wall time, CPU time of the process (``resource.getrusage(RUSAGE_CHILDREN)``), its exit status
 and the exact-plant costs it reports.
 
@@ -33,6 +37,7 @@ from timing import Report  # noqa: E402
 
 BEFORE = "ebc2076"
 SPEC = "tuning/dabsmc.toml"
+SOLVER_FROM = "tuning/dabsmc_rig.toml"
 
 
 def shorten(text: str) -> str:
@@ -42,10 +47,11 @@ def shorten(text: str) -> str:
     return re.sub(r"(?m)^polish\s*=.*$", "polish = 5", text)
 
 
-def with_todays_solver(text: str) -> str:
-    """The old spec with today's ``patience``/``polish`` and ``homotopy`` from tuning/dabsmc.toml."""
-    today = (ROOT / SPEC).read_text(encoding="utf-8")
-    for key, section in (("patience", "[solver]"), ("polish", "[solver]"), ("homotopy", "[smoothing]")):
+def with_todays_solver(text: str, source: str = SOLVER_FROM) -> str:
+    """The old spec with today's ``patience``/``polish``/``polish_step`` and ``homotopy`` from ``source``."""
+    today = (ROOT / source).read_text(encoding="utf-8")
+    for key, section in (("patience", "[solver]"), ("polish", "[solver]"), ("polish_step", "[solver]"),
+                         ("homotopy", "[smoothing]")):
         line = re.search(rf"(?m)^{key}\s*=.*$", today)
         if line:
             text = text.replace(f"{section}\n", f"{section}\n{line.group(0)}\n", 1)
@@ -80,8 +86,10 @@ def main(argv=None) -> int:
         archive = subprocess.run(["git", "-C", str(ROOT), "archive", BEFORE, "pneucas", "tuning"], capture_output=True,
                                  check=True)
         subprocess.run(["tar", "-x", "-C", str(old)], input=archive.stdout, check=True)
-        specs = {"before": old / SPEC, "now": tmp / "now.toml"}
-        specs["now"].write_text(with_todays_solver(specs["before"].read_text(encoding="utf-8")), encoding="utf-8")
+        specs = {"before": old / SPEC, "now": tmp / "now.toml", "spec": tmp / "now_spec.toml"}
+        original = specs["before"].read_text(encoding="utf-8")
+        specs["now"].write_text(with_todays_solver(original), encoding="utf-8")
+        specs["spec"].write_text(with_todays_solver(original, SPEC), encoding="utf-8")
         if args.quick:
             for p in specs.values():
                 p.write_text(shorten(p.read_text(encoding="utf-8")), encoding="utf-8")
@@ -96,6 +104,7 @@ def main(argv=None) -> int:
                                         base_env | {"PYTHONPATH": str(old)}, tmp),
             "now, cold cache": run(cmd + [str(specs["now"]), "--out", str(tmp / "c.toml"), *keep], now, tmp),
             "now, warm cache": run(cmd + [str(specs["now"]), "--out", str(tmp / "w.toml"), *keep], now, tmp),
+            "now, warm, polish 400": run(cmd + [str(specs["spec"]), "--out", str(tmp / "p.toml"), *keep], now, tmp),
         }
     print(f"pneucas tune {SPEC}{' (--quick: 0.3 s horizon, 3 iterations)' if args.quick else ''}; load average "
           f"{', '.join(f'{v:.2f}' for v in os.getloadavg())}")
@@ -115,11 +124,12 @@ def main(argv=None) -> int:
     ok = ref["wall"] / warm["wall"] >= 8 and warm["final"] < warm["start"]
     print(f"target (warm cache >= 8x faster than before, exact-plant cost below the start's): {'MET' if ok else 'NOT met'}")
     report = Report()
-    for name in ("now, cold cache", "now, warm cache"):
+    print(f"('now' solver settings from {SOLVER_FROM}; 'polish 400': from {SPEC}, for reference)")
+    for name in ("now, cold cache", "now, warm cache", "now, warm, polish 400"):
         r = results[name]
         report.check(f"ran[{name}]", r["rc"] == 0 and r["final"] <= r["start"],
                      f"exit {r['rc']}, exact-plant cost {r['start']:.6e} -> {r['final']:.6e}")
-        report.ratio(f"before/now[{name.split(', ')[1].split()[0]}]", (ref["cpu"], ref["wall"]), (r["cpu"], r["wall"]))
+        report.ratio(f"before/now[{name.split(', ', 1)[1].replace(' cache', '').replace(', ', ' ')}]", (ref["cpu"], ref["wall"]), (r["cpu"], r["wall"]))
     return report.status
 
 

@@ -365,8 +365,9 @@ polish_step = 0.3
 def test_a_start_whose_gradient_overflows_skips_ipopt_and_says_so(tmp_path, polish):
     """The hand set with the smoothed deadband inverse chatters on the decreasing sine with 40 %
     less friction: over 14 s the smoothed cost is finite but its reverse-mode gradient is not
-    (measured: 1e75 at 3 s, 1e126 at 4 s, NaN at 14 s).  ``tune`` says so for each width, runs
-    no IPOPT, and the result is the polish's — tuned only when the exact cost went down."""
+    (measured: 1e75 at 3 s, 1e126 at 4 s, NaN at 14 s).  IPOPT stops before its first step at
+    each width, ``tune`` says why, and the result is the polish's — tuned only when the exact cost
+    went down."""
     path = tmp_path / "s.toml"
     path.write_text(OVERFLOWING.format(polish=polish), encoding="utf-8")
     spec = load_spec(path)
@@ -378,8 +379,8 @@ def test_a_start_whose_gradient_overflows_skips_ipopt_and_says_so(tmp_path, poli
         res = engine.tune(spec, lines.append, backend="vm")
         assert res.improved and res.success and res.iterations == 0 and res.polish_evaluations == polish
         assert res.exact_final < res.exact_start
-        assert "IPOPT not run" in res.gains.label and "best point: polish" in res.gains.label
+        assert "IPOPT made no step" in res.gains.label and "best point: polish" in res.gains.label
         assert [st["status"] for st in res.stages] == [engine.NO_GRADIENT] * 2
     skipped = [ln for ln in lines if engine.NO_GRADIENT in ln]
-    assert len(skipped) == 2 and all("IPOPT not run at this width" in ln and "14 s horizon" in ln for ln in skipped)
+    assert len(skipped) == 2 and all("IPOPT cannot run at this width" in ln and "14 s horizon" in ln for ln in skipped)
     assert not any(ln.startswith("iter ") for ln in lines)  # IPOPT never iterated

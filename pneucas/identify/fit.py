@@ -41,7 +41,6 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
-from scipy.signal import savgol_filter
 
 from .. import friction as fr
 from .._ipopt import IterationCallback
@@ -203,6 +202,8 @@ def _initial_nodes(exp: Experiment, start: Params, friction: str) -> np.ndarray:
             X[:, i] = exp.y[c]
     if "v_p" not in exp.y:
         win = min(31, exp.t.size - (1 - exp.t.size % 2))
+        from scipy.signal import savgol_filter  # here, not at import: scipy.signal costs ~0.9 s per CLI start
+
         X[:, 3] = savgol_filter(exp.y["x_p"], win, 3, deriv=1, delta=exp.dt)
     # relaxed bristle deflection: z' = v - |v| z/g(v) (3.10) solved exactly for v held per sample
     v = X[:, 3]

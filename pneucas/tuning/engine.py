@@ -11,8 +11,8 @@ horizon (``mapaccum``), differentiated exactly by CasADi's reverse-mode AD.  Mul
 would add the closed-loop state at every sample as variables and defect constraints — tens of
 thousands of variables for a handful of gains.  Single shooting needs the loop linearized
 along the start run to be stable; where it is not (a loop that chatters: the sensitivities to the
-gains grow without bound over the horizon and the gradient overflows), :func:`tune` says so and
-does not run IPOPT at that width.  IPOPT minimizes
+gains grow without bound over the horizon and the gradient overflows), IPOPT stops at once and
+:func:`tune` says why.  IPOPT minimizes
 ``log(J/J_start)`` (same minimizer, tolerances relative to the cost) with the exact gradient
 and a limited-memory Hessian.
 
@@ -492,9 +492,10 @@ def tune(spec: TuningSpec, progress: Callable[[str], None] = lambda s: None, bes
     IPOPT minimizes the smoothed cost at ``delta``, then, while the exact-plant cost of the best
     iterate is not below the start's or IPOPT failed, from the best exact point at the smaller
     widths of ``smoothing.homotopy``; finally Nelder-Mead polishes on the exact plant
-    (``solver.polish`` evaluations).  A width whose smoothed cost has a non-finite gradient at
-    its start point is skipped (:data:`NO_GRADIENT`, said in ``progress``); when every width is,
-    the polish alone is the result, labelled "IPOPT not run".
+    (``solver.polish`` evaluations).  A width where IPOPT stops before its first step because
+    the smoothed cost's gradient at its start point is not finite is recorded as
+    :data:`NO_GRADIENT` (said in ``progress``) and does not count as an IPOPT failure; when every
+    width is, the polish alone is the result, labelled "IPOPT made no step".
 
     Raises :class:`TuningError` when IPOPT fails or the exact-plant cost of the result is not
     below the start's, :class:`TuningInterrupted` on Ctrl-C; with ``best_so_far`` these return
@@ -513,17 +514,18 @@ def tune(spec: TuningSpec, progress: Callable[[str], None] = lambda s: None, bes
             J = _at_width(problem, delta)
             ratio0 = float(J(x)) / search.exact(x, search.best[2])
             progress(f"IPOPT at smoothing width delta = {delta:g}: smoothed/exact cost at its start {ratio0:.3f}")
-            gradient = np.asarray(J.factory("grad", ["theta"], ["grad:J:theta"])(x)).ravel()
-            if not np.all(np.isfinite(gradient)):
-                progress(f"delta = {delta:g}: {NO_GRADIENT} (the cost is; {np.sum(~np.isfinite(gradient))} of "
-                         f"{gradient.size} components are not): the sensitivities of the closed loop to the gains "
-                         f"overflow over the {spec.horizon:g} s horizon (the loop linearized along the run is unstable, "
-                         "as in a loop that chatters); IPOPT not run at this width")
+            trial = minimize(J, x, problem.lbx, problem.ubx, problem.constraints, spec.sylvester_margin, spec.max_iter,
+                             spec.ipopt, progress, search.monitor(f"delta {delta:g}", spec.patience))
+            bad = _non_finite_gradient(J, x) if trial.status == "Invalid_Number_Detected" and not trial.iterations else 0
+            if bad:  # IPOPT stopped before its first step: say why, and keep the previous stage's outcome
+                progress(f"delta = {delta:g}: {NO_GRADIENT} (the cost is; {bad} of {x.size} components are not): the "
+                         f"sensitivities of the closed loop to the gains overflow over the {spec.horizon:g} s horizon "
+                         "(the loop linearized along the run is unstable, as in a loop that chatters); IPOPT cannot "
+                         "run at this width")
                 stages.append({"delta": delta, "status": NO_GRADIENT, "iterations": 0, "ratio_start": ratio0,
                                "ratio_end": ratio0, "best_exact": search.best[1]})
                 continue
-            m = minimize(J, x, problem.lbx, problem.ubx, problem.constraints, spec.sylvester_margin, spec.max_iter,
-                         spec.ipopt, progress, search.monitor(f"delta {delta:g}", spec.patience))
+            m = trial
             search.iterations += m.iterations
             if m.status == "Interrupted":
                 raise KeyboardInterrupt
@@ -551,7 +553,12 @@ def tune(spec: TuningSpec, progress: Callable[[str], None] = lambda s: None, bes
 
 
 NO_GRADIENT = "the smoothed cost's gradient at the start point is not finite"
-"""Stage status when IPOPT is not run: it would stop at once with Invalid_Number_Detected."""
+"""Stage status when IPOPT stopped at once with Invalid_Number_Detected because of it."""
+
+
+def _non_finite_gradient(J: ca.Function, x) -> int:
+    """How many components of ``J``'s gradient at ``x`` are not finite."""
+    return int(np.sum(~np.isfinite(np.asarray(J.factory("grad", ["theta"], ["grad:J:theta"])(x)))))
 
 
 def _at_width(problem: Problem, delta: float) -> ca.Function:
@@ -571,7 +578,7 @@ def _result(spec, search: _Search, m: Minimum | None, stages, polish_evals, t0, 
     skipped = bool(stages) and all(st["status"] == NO_GRADIENT for st in stages)  # IPOPT never ran
     converged = skipped or (m is not None and m.success)
     if skipped:
-        status = f"not run ({NO_GRADIENT} at every width)"
+        status = f"made no step ({NO_GRADIENT} at every width)"
     if not interrupted and not best_so_far:
         if not converged:
             raise TuningError(f"IPOPT did not converge ({status}); rerun with --best-so-far to keep the best iterate")
