@@ -168,8 +168,8 @@ def main(argv=None) -> int:
         if not np.all(np.isfinite(g0)):
             print(f"the exact gradient of the smoothed cost at the start is not finite ({np.sum(~np.isfinite(g0))} of "
                   f"{g0.size} components; the cost is {J0:.6e}): the closed loop's sensitivities to the gains overflow "
-                  f"over the {spec.horizon:g} s horizon, so IPOPT stops at once (Invalid_Number_Detected) and "
-                  "`pneucas tune` does not run it")
+                  f"over the {spec.horizon:g} s horizon, so IPOPT stops at once (Invalid_Number_Detected), as "
+                  "`pneucas tune` says")
 
         results = [run_ipopt(spec, J, theta0, lbx, ubx)]
         results.append(run_scipy("scipy Nelder-Mead", "Nelder-Mead", J, theta0, lbx, ubx, args.maxfev))
