@@ -44,7 +44,8 @@ OPTIONS = {
 }
 """Options: ``deadband_inverse`` pre-compensates the valve deadband (default off, as in the
 thesis) and ``deadband_width`` (V, > 0 only with it) smooths that inverse's jump at ``u = 0``
-(0: ``u + sign(u) u_db``), see :func:`pneucas.controllers.base.valve_command`; ``k_sm`` is the smoothing of (6.7) for model compensation; DAB-SMC ``acceleration``
+(0: ``u + sign(u) u_db``), see :func:`pneucas.controllers.base.valve_command`; ``k_sm`` is the
+smoothing of (6.7) for model compensation; DAB-SMC ``acceleration``
 "measured" (accelerometer) or "observer" (5.134); ``variant`` "derived" or "printed" law;
 ``fhat_dot`` "exact" (the law keeps ``F_hat'/A``) or "neglected" (the printed (5.116));
 ``v_smooth`` (m/s) the width of the smoothed ``|v|`` in DAB-SMC's friction model (0: ``|v|``
@@ -113,8 +114,9 @@ class Gains:
             opts[name] = value
         object.__setattr__(self, "options", {k: opts.get(k, v[0]) for k, v in OPTIONS.items() if self.controller in v[2]})
         if self.options["deadband_width"] > 0 and not self.options["deadband_inverse"]:
-            raise GainError(f"options.deadband_width: {self.options['deadband_width']!r} V smooths the deadband inverse, "
-                            "which is off (set deadband_inverse = true, or remove deadband_width)")
+            width = self.options["deadband_width"]
+            raise GainError(f"options.deadband_width: {width!r} V smooths the deadband inverse, which is off "
+                            "(set deadband_inverse = true, or remove deadband_width)")
         for name, value in self.initial.items():
             if self.controller != "dabsmc" or name not in INITIAL:
                 raise GainError(f"initial.{name}: unknown initial estimate for {self.controller}")

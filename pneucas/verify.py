@@ -201,16 +201,17 @@ def _args(f):
 def _notes(config, params) -> list[str]:
     """What the configuration changes in the argument, said next to the verdicts."""
     notes = []
-    if config.get("deadband_width", 0.0) > 0:
-        notes.append(f"deadband_width = {config['deadband_width']:g} V: the verdicts are for the design model, which has "
-                     "no valve deadband (pneucas.lyapunov.field); this controller's smoothed inverse leaves a residual "
-                     f"deadband of +-{residual_deadband(params.u_db, config['deadband_width']):.3g} V in the loop, where "
-                     "the valve does not realize the law's demand")
-    if config.get("v_smooth", 0.0) > 0:
-        notes.append(f"v_smooth = {config['v_smooth']:g} m/s: the controller's friction model uses sqrt(v^2 + v_smooth^2) "
-                "for |v| (pneucas.controllers.dabsmc), the plant's LuGre (3.10) |v|; the identity (5.98) behind V2' "
-                "needs the two to agree, so the claims and law re-derivations that build on it are decided for a "
-                "controller whose observers (5.107)-(5.108) differ from the plant's bristle dynamics")
+    width, v_smooth = config.get("deadband_width", 0.0), config.get("v_smooth", 0.0)
+    if width > 0:
+        notes.append(f"deadband_width = {width:g} V: the verdicts are for the design model, which has no valve "
+                     "deadband (pneucas.lyapunov.field); this controller's smoothed inverse leaves a residual deadband "
+                     f"of +-{residual_deadband(params.u_db, width):.3g} V in the loop, where the valve does not realize "
+                     "the law's demand")
+    if v_smooth > 0:
+        notes.append(f"v_smooth = {v_smooth:g} m/s: the controller's friction model uses sqrt(v^2 + v_smooth^2) for "
+                     "|v| (pneucas.controllers.dabsmc), the plant's LuGre (3.10) |v|; the identity (5.98) behind V2' "
+                     "needs the two to agree, so the claims and law re-derivations that build on it are decided for a "
+                     "controller whose observers (5.107)-(5.108) differ from the plant's bristle dynamics")
     return notes
 
 

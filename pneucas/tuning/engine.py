@@ -470,7 +470,8 @@ def _polish(search: _Search, spec: TuningSpec, budget: int, step: float) -> int:
 
     start = search.best[0]
     nelder_mead(f, start, method="Nelder-Mead", bounds=list(zip(p.lbx, p.ubx)),
-                options={"maxfev": budget, "initial_simplex": _simplex(start, p.lbx, p.ubx, step), "xatol": 1e-4, "fatol": 0.0})
+                options={"maxfev": budget, "initial_simplex": _simplex(start, p.lbx, p.ubx, step), "xatol": 1e-4,
+                         "fatol": 0.0})
     return count[0]
 
 
@@ -516,7 +517,8 @@ def tune(spec: TuningSpec, progress: Callable[[str], None] = lambda s: None, bes
             progress(f"IPOPT at smoothing width delta = {delta:g}: smoothed/exact cost at its start {ratio0:.3f}")
             trial = minimize(J, x, problem.lbx, problem.ubx, problem.constraints, spec.sylvester_margin, spec.max_iter,
                              spec.ipopt, progress, search.monitor(f"delta {delta:g}", spec.patience))
-            bad = _non_finite_gradient(J, x) if trial.status == "Invalid_Number_Detected" and not trial.iterations else 0
+            stopped_at_once = trial.status == "Invalid_Number_Detected" and not trial.iterations
+            bad = _non_finite_gradient(J, x) if stopped_at_once else 0
             if bad:  # IPOPT stopped before its first step: say why, and keep the previous stage's outcome
                 progress(f"delta = {delta:g}: {NO_GRADIENT} (the cost is; {bad} of {x.size} components are not): the "
                          f"sensitivities of the closed loop to the gains overflow over the {spec.horizon:g} s horizon "
@@ -575,7 +577,7 @@ def _result(spec, search: _Search, m: Minimum | None, stages, polish_evals, t0, 
     exact_start = float(p.exact(p.theta0))
     status = "Interrupted" if interrupted else (m.status if m is not None else "not run")
     improved = exact_final < exact_start
-    skipped = bool(stages) and all(st["status"] == NO_GRADIENT for st in stages)  # IPOPT never ran
+    skipped = bool(stages) and all(st["status"] == NO_GRADIENT for st in stages)  # IPOPT made no step anywhere
     converged = skipped or (m is not None and m.success)
     if skipped:
         status = f"made no step ({NO_GRADIENT} at every width)"
