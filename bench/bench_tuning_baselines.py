@@ -28,8 +28,8 @@ an equal or lower cost, below the start's, in at most a tenth of the baseline's 
 reaches Nelder-Mead's final cost at least 5x sooner than Nelder-Mead does.  A start whose
 gradient is not finite is said in one line (the default problem's, since the spec pre-compensates
 the valve deadband: its hand start chatters and the sensitivities overflow; a copy of the spec
-without ``deadband_inverse``/``deadband_width``, passed as ``--spec``, is the problem where IPOPT runs).  Timing depends on the machine and its
-load: compare ratios.
+without ``deadband_inverse``/``deadband_width``, passed as ``--spec``, is the problem where IPOPT
+runs).  Timing depends on the machine and its load: compare ratios.
 
 Times are CPU (``time.process_time``) and wall; ratios of both are printed as ``ratio`` lines.
 Checks: every final cost is finite and no method ends above the start cost.  ``--quick``: a

@@ -12,9 +12,9 @@ gradient, exact-plant monitor, homotopy and Nelder-Mead polish; once with an emp
 (``PNEUCAS_CACHE_DIR`` a fresh folder: code generation and compilation included) and once more
 with that cache warm.  One more warm run takes the settings of today's ``tuning/dabsmc.toml``
 (polish 400: sized for a start where IPOPT cannot run and the polish is the whole search), for
-reference; the target is judged on the first warm run.  Each run is a real ``pneucas tune`` process;
-wall time, CPU time of the process (``resource.getrusage(RUSAGE_CHILDREN)``), its exit status
-and the exact-plant costs it reports.
+reference; the target is judged on the first warm run.  Each run is a real ``pneucas tune``
+process; wall time, CPU time of the process (``resource.getrusage(RUSAGE_CHILDREN)``), its exit
+status and the exact-plant costs it reports.
 
 Run: python bench/bench_tuning_tune.py [--quick]   (needs git; --quick: 0.3 s horizon, 3 iterations)
 """
@@ -129,7 +129,8 @@ def main(argv=None) -> int:
         r = results[name]
         report.check(f"ran[{name}]", r["rc"] == 0 and r["final"] <= r["start"],
                      f"exit {r['rc']}, exact-plant cost {r['start']:.6e} -> {r['final']:.6e}")
-        report.ratio(f"before/now[{name.split(', ', 1)[1].replace(' cache', '').replace(', ', ' ')}]", (ref["cpu"], ref["wall"]), (r["cpu"], r["wall"]))
+        label = name.split(", ", 1)[1].replace(" cache", "").replace(", ", " ")
+        report.ratio(f"before/now[{label}]", (ref["cpu"], ref["wall"]), (r["cpu"], r["wall"]))
     return report.status
 
 

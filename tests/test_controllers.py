@@ -20,8 +20,7 @@ import pytest
 from pneucas import friction as fr
 from pneucas.closedloop import build_closed_loop
 from pneucas.controllers import Measurement, design, valve_command
-from pneucas.controllers.base import residual_deadband
-from pneucas.controllers.base import pneumatic_terms
+from pneucas.controllers.base import pneumatic_terms, residual_deadband
 from pneucas.controllers.friction_comp import model_friction
 from pneucas.gains import OPTIONS
 from pneucas.params import Params, symbolic
@@ -351,9 +350,10 @@ def test_smoothed_deadband_inverse_is_continuous_and_leaves_a_narrower_deadband(
     meas = Measurement(0.0, 0.0, 0.0, 3e5, 3e5, (0.0, 0.0, 0.0, 0.0))
     f = ca.Function("cmd", [N, pc], [valve_command(N, meas, pc_ns, deadband_inverse=True, width=width)[0],
                                      valve_command(N, meas, pc_ns)[0]])
-    b_plus, b_minus = b_branches(0.0, 3e5, 3e5, P)
+    b_plus, _ = b_branches(0.0, 3e5, 3e5, P)
     for n in (-3e8, -1e6, -1.0, 0.0, 1.0, 1e6, 3e8):
-        assert float(f(n, P.vector())[0]) == pytest.approx(command(n, 0.0, 3e5, 3e5, P, True, width)[0], rel=1e-12, abs=1e-15)
+        expected = command(n, 0.0, 3e5, 3e5, P, True, width)[0]
+        assert float(f(n, P.vector())[0]) == pytest.approx(expected, rel=1e-12, abs=1e-15)
     assert float(f(0.0, P.vector())[0]) == 0.0
     lo, hi = 0.0, P.u_db  # the residual deadband half-width r in the raw command u
     for _ in range(80):

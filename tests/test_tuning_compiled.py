@@ -362,7 +362,7 @@ polish_step = 0.3
 
 
 @pytest.mark.parametrize("polish", [0, 12])
-def test_a_start_whose_gradient_overflows_skips_ipopt_and_says_so(tmp_path, polish):
+def test_a_start_whose_gradient_overflows_stops_ipopt_at_once_and_says_so(tmp_path, polish):
     """The hand set with the smoothed deadband inverse chatters on the decreasing sine with 40 %
     less friction: over 14 s the smoothed cost is finite but its reverse-mode gradient is not
     (measured: 1e75 at 3 s, 1e126 at 4 s, NaN at 14 s).  IPOPT stops before its first step at
