@@ -33,8 +33,6 @@ import concurrent.futures as cf
 import contextlib
 import json
 import math
-import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,8 +44,7 @@ from .batch import FRICTION_GROUP, METRICS, BatchResult, Draw, Scenario, run_bat
 from .gains import load_gains
 from .params import ParameterError, Params, load
 
-__all__ = ["MonteCarloSpec", "SpecError", "load_spec", "make_draws", "run", "write_results", "executor_for",
-           "add_parser"]
+__all__ = ["MonteCarloSpec", "SpecError", "load_spec", "make_draws", "run", "write_results", "executor_for"]
 
 _KEYS = {"controller", "trajectory", "friction", "compensation", "observer", "duration", "dt", "gains", "params",
          "draws", "seed", "distributions"}
@@ -163,22 +160,6 @@ def executor_for(workers: int | None = None, scheduler: str | None = None):
             yield client.get_executor(), f"dask scheduler {scheduler}"
 
 
-class _Progress:
-    """One stderr line, rewritten in place: ``montecarlo: 412/1000 draws [=====     ] 41 % 12.3 s``."""
-
-    def __init__(self, stream=None, width: int = 30):
-        self.stream, self.width, self.t0 = stream or sys.stderr, width, time.perf_counter()
-
-    def __call__(self, done: int, total: int) -> None:
-        filled = int(self.width * done / total)
-        bar = "=" * filled + " " * (self.width - filled)
-        self.stream.write(f"\rmontecarlo: {done}/{total} draws [{bar}] {100 * done / total:3.0f} % "
-                          f"{time.perf_counter() - self.t0:.1f} s")
-        if done == total:
-            self.stream.write("\n")
-        self.stream.flush()
-
-
 def run(spec: MonteCarloSpec, executor: cf.Executor, progress=None) -> tuple[BatchResult, dict]:
     """Run every draw of ``spec`` on ``executor``; returns ``(result, factors)``."""
     draws, factors = make_draws(spec)
@@ -239,50 +220,3 @@ def _histograms(result: BatchResult, spec: MonteCarloSpec):
                  f"({int(result.ok.sum())} succeeded)", fontsize=10)
     fig.tight_layout()
     return fig
-
-
-# -- command line (registered in pneucas.cli) -----------------------------------------------------
-
-def add_parser(sub) -> None:
-    """Register ``pneucas montecarlo`` on the CLI's subparsers."""
-    from .cli import _integer
-
-    mc = sub.add_parser("montecarlo", help="Monte-Carlo study over parameter draws (process pool or dask cluster)")
-    mc.add_argument("spec", help="Monte-Carlo spec TOML")
-    mc.add_argument("--out", required=True, help="output folder (draws.csv, summary.json, histograms.png)")
-    mc.add_argument("--workers", type=_integer(1), help="worker processes (default: all cores; LocalCluster: 2)")
-    mc.add_argument("--scheduler", help="dask scheduler address (tcp://host:8786), or 'local' for a LocalCluster")
-    mc.set_defaults(run=_cmd_montecarlo)
-
-
-def _cmd_montecarlo(args) -> None:
-    from ._outputs import Outputs
-
-    outs = Outputs(inputs=[args.spec])
-    out = outs.folder("--out", args.out, owner="montecarlo")
-    spec = load_spec(args.spec)
-    make_draws(spec)  # a bad draw is reported before any worker starts
-    t0, c0 = time.perf_counter(), _cpu()
-    try:
-        with executor_for(args.workers, args.scheduler) as (executor, what):
-            result, factors = run(spec, executor, _Progress())
-    except ImportError as exc:
-        raise SpecError(f"--scheduler: {exc}") from exc
-    except OSError as exc:  # the scheduler cannot be reached (dask raises OSError / TimeoutError)
-        if args.scheduler is None:
-            raise
-        raise SpecError(f"--scheduler {args.scheduler}: {exc}") from exc
-    wall, cpu = time.perf_counter() - t0, _cpu() - c0
-    with outs:
-        outs.stage(out, lambda tmp: write_results(result, factors, spec, tmp))
-    rms = result.summary()["rms_e"]
-    print(f"wrote {out}/ (draws.csv, summary.json, histograms.png): {int(result.ok.sum())}/{len(result)} runs "
-          f"succeeded on {what}; rms_e median {rms['median']:.4g} m, p95 {rms['p95']:.4g} m, max {rms['max']:.4g} m; "
-          f"wall {wall:.2f} s, CPU {cpu:.2f} s (this process and its children)")
-
-
-def _cpu() -> float:
-    import resource
-
-    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime

@@ -1,4 +1,4 @@
-"""``pneucas identify`` and ``pneucas experiment``: parsers and handlers (registered in pneucas.cli)."""
+"""``pneucas identify`` and ``pneucas experiment``: identification from measured data (SPEC §5)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,10 @@ import sys
 
 import numpy as np
 
-__all__ = ["add_parsers"]
+from .._outputs import Outputs
+from .common import integer, load_params, positive_float
+
+__all__ = ["add"]
 
 
 def _names(text: str) -> list[str]:
@@ -24,18 +27,16 @@ def _noise(text: str) -> dict:
     return out
 
 
-def _cmd_identify(args) -> None:
-    from .._outputs import Outputs
-    from ..cli import _load_params
+def run_identify(args) -> None:
+    from ..identify.data import load_experiment
+    from ..identify.fit import FitError, Options, _check_names, identify
+    from ..identify.report import write_report
     from ..params import save
-    from .data import load_experiment
-    from .fit import FitError, Options, _check_names, identify
-    from .report import write_report
 
     outs = Outputs(inputs=[args.params, *args.data])
     out = outs.file("--out", args.out)
     report = outs.folder("--report", args.report, owner="identify")
-    start = _load_params(args.params)
+    start = load_params(args.params)
     names = _check_names(_names(args.fit), start)
     options = Options(segment=args.segment, noise=_noise(args.noise) if args.noise else {}, max_iter=args.max_iter)
     experiments = [load_experiment(path, start.L) for path in args.data]
@@ -55,14 +56,12 @@ def _cmd_identify(args) -> None:
     print(f"wrote {out}" + (f" and {report / 'report.md'}" if report is not None else ""))
 
 
-def _cmd_experiment(args) -> None:
-    from .._outputs import Outputs
-    from ..cli import _load_params
-    from .experiments import design
+def run_experiment(args) -> None:
+    from ..identify.experiments import design
 
     outs = Outputs(inputs=[args.params])
     out = outs.file("--out", args.out)
-    params = _load_params(args.params)
+    params = load_params(args.params)
     d = design(args.kind, params, args.dt, args.duration)
     table = np.column_stack([d.t, d.u]) + 0.0
     with outs:
@@ -72,9 +71,11 @@ def _cmd_experiment(args) -> None:
           f"of L/2 = {1e3 * d.stroke / 2:.0f} mm ({d.stroke_use:.0%})")
 
 
-def add_parsers(sub, positive_float, positive_int) -> None:
+def add(sub) -> None:
     """Register ``identify`` and ``experiment`` on the ``pneucas`` sub-parsers."""
-    from .experiments import DESIGNS
+    from ..identify.experiments import DESIGNS
+
+    positive_int = integer(1)
 
     idf = sub.add_parser("identify", help="fit plant parameters to measured data (multiple shooting, IPOPT)")
     idf.add_argument("data", nargs="+", help="CSV files with t, u, x_p (and optionally P1, P2, v_p)")
@@ -85,7 +86,7 @@ def add_parsers(sub, positive_float, positive_int) -> None:
     idf.add_argument("--segment", type=positive_int, default=50, help="samples per shooting segment (default 50)")
     idf.add_argument("--noise", help="noise standard deviations, e.g. x_p=2.9e-7,P1=300 (default: estimated)")
     idf.add_argument("--max-iter", type=positive_int, default=100, help="IPOPT iteration limit (default 100)")
-    idf.set_defaults(run=_cmd_identify)
+    idf.set_defaults(run=run_identify)
 
     exp = sub.add_parser("experiment", help="write an input sequence for identification experiments")
     exp.add_argument("kind", choices=DESIGNS)
@@ -94,4 +95,4 @@ def add_parsers(sub, positive_float, positive_int) -> None:
     exp.add_argument("--dt", type=positive_float, default=1e-3, help="sample period, s (default 1e-3)")
     exp.add_argument("--duration", type=positive_float,
                      help="length, s (default: the design's own; plateau designs are rescaled alike)")
-    exp.set_defaults(run=_cmd_experiment)
+    exp.set_defaults(run=run_experiment)

@@ -1,0 +1,76 @@
+"""``pneucas simulate``: one open- or closed-loop run, written as CSV (SPEC §4, §6)."""
+
+from __future__ import annotations
+
+from .._outputs import Outputs
+from .common import UsageError, check_steps, integer, load_params, load_sensors, positive_float
+
+__all__ = ["add", "run"]
+
+
+def add(sub) -> None:
+    from ..closedloop import OBSERVERS
+    from ..controllers import DESIGNS
+    from ..inputs import INPUTS
+    from ..integrate import MAX_SUBSTEPS
+    from ..plant import FRICTION_MODELS
+    from ..references import REFERENCES
+
+    sim = sub.add_parser("simulate", help="simulate one run and write it as CSV")
+    sim.add_argument("--params", help="parameter TOML file (default: canonical)")
+    sim.add_argument("--controller-params", help="the controller's model, TOML (default: --params)")
+    mode = sim.add_mutually_exclusive_group(required=True)
+    mode.add_argument("--input", choices=sorted(INPUTS), help="open-loop input (6.1)/(6.2)")
+    mode.add_argument("--controller", choices=sorted(DESIGNS), help="closed loop with this controller")
+    sim.add_argument("--trajectory", choices=REFERENCES, help="reference (6.6) or (6.3), with --controller")
+    sim.add_argument("--gains", help="gain TOML file (default: the thesis set of Table 6.3)")
+    sim.add_argument("--compensation", choices=("none", "model", "adaptive"), help="friction compensation (default none)")
+    sim.add_argument("--observer", choices=OBSERVERS, help="pressure observer (6.9) replacing P1, P2 (default none)")
+    sim.add_argument("--friction", choices=sorted(FRICTION_MODELS), default="lugre")
+    sim.add_argument("--duration", type=positive_float, default=20.0, help="s (default 20)")
+    sim.add_argument("--dt", type=positive_float, default=1e-3, help="RK4 step, s (default 1e-3)")
+    sim.add_argument("--substeps", type=integer(1, MAX_SUBSTEPS), default=1,
+                     help=f"RK4 sub-steps per dt, at most {MAX_SUBSTEPS} (default 1)")
+    sim.add_argument("--out", required=True, help="CSV file to write")
+    sim.add_argument("--plot", help="PNG file for a thesis-style figure")
+    sim.add_argument("--sensors", help="rig sensors TOML, or a shipped rig: fast_rig, slow_rig, position_only "
+                     "(default: ideal feedback)")
+    sim.add_argument("--backend", choices=("vm", "compiled"),
+                     help="CasADi VM or generated C compiled once and cached (default: $PNEUCAS_BACKEND, else vm)")
+    sim.set_defaults(run=run)
+
+
+def run(args) -> None:
+    from ..gains import load_gains, shipped
+    from ..plotting import OPEN_LOOP_PANELS, closed_loop_panels, plot_panels, save_figure
+    from ..simulate import simulate_closed_loop, simulate_open_loop
+
+    outs = Outputs(inputs=[args.params, args.gains, args.controller_params, args.sensors])
+    out, plot = outs.file("--out", args.out), outs.file("--plot", args.plot)
+    check_steps(args)
+    params = load_params(args.params)
+    if args.input is not None:
+        for flag in ("trajectory", "gains", "compensation", "observer", "sensors", "controller_params"):
+            if getattr(args, flag) is not None:
+                raise UsageError(f"--{flag.replace('_', '-')} needs --controller (open-loop runs take --input only)")
+        res = simulate_open_loop(args.input, params, args.friction, args.duration, args.dt, args.substeps,
+                                 backend=args.backend)
+        panels = OPEN_LOOP_PANELS["motion"] + OPEN_LOOP_PANELS["pressure_friction"]
+        title = f"open loop: {args.input} input, friction {args.friction}"
+    else:
+        if args.trajectory is None:
+            raise UsageError("--controller needs --trajectory {ramp,dsine}")
+        if args.substeps != 1:
+            raise UsageError("--substeps applies to open-loop runs only")
+        gains = load_gains(args.gains, args.controller) if args.gains else shipped(args.controller)
+        res = simulate_closed_loop(args.controller, args.trajectory, gains, params, args.friction,
+                                   args.compensation or "none", args.observer or "none", args.duration, args.dt,
+                                   controller_params=load_params(args.controller_params or args.params),
+                                   backend=args.backend, sensors=load_sensors(args.sensors))
+        panels = closed_loop_panels(res)
+        title = (f"{args.controller}, {args.trajectory}, friction {args.friction}, compensation "
+                 f"{args.compensation or 'none'}, observer {args.observer or 'none'} ({gains.label})")
+    with outs:
+        outs.stage(out, res.to_csv)
+        outs.stage(plot, lambda path: save_figure(plot_panels(res, panels, title), path))
+    print(f"wrote {out} ({res.t.size} rows)" + (f" and {plot}" if plot else ""))
