@@ -39,7 +39,7 @@ from .gains import OBSERVER_DEFAULTS, Gains, shipped
 from .params import ParameterError, Params
 from .result import SimulationError
 
-__all__ = ["Scenario", "Draw", "BatchResult", "METRICS", "FRICTION_GROUP", "monte_carlo", "run_batch"]
+__all__ = ["Scenario", "Draw", "BatchResult", "METRICS", "FRICTION_GROUP", "GROUPS", "monte_carlo", "run_batch"]
 
 METRICS = ("rms_e", "max_abs_e", "final_abs_e", "rms_u", "max_abs_u", "max_abs_x_p")
 """Per-run metrics: RMS, largest and final tracking error ``|x_p - x_d|`` (m); RMS and largest
@@ -48,6 +48,10 @@ commanded voltage (V, after the +-u_max limit); largest ``|x_p|`` (m, stroke usa
 FRICTION_GROUP = ("F_C", "F_S", "sigma0", "sigma1", "sigma2")
 """Parameters scaled together by the ``"friction"`` entry of a spread (one factor per draw, so
 ``F_S >= F_C`` keeps holding)."""
+
+GROUPS = {"friction": FRICTION_GROUP, "A": ("A1", "A2")}
+"""Names of a spread or distribution that scale several parameters by one factor: the friction
+group, and ``A`` for both piston areas (so a single-rod cylinder keeps its area ratio)."""
 
 
 @dataclass(frozen=True)
@@ -164,8 +168,8 @@ def monte_carlo(n: int, spread: dict[str, float] | None = None, base: Params | N
     base = Params.canonical() if base is None else base
     names = set(Params.names())
     for key, s in spread.items():
-        if key != "friction" and key not in names:
-            raise ValueError(f"spread: unknown parameter {key!r} (a Params field or 'friction')")
+        if key not in GROUPS and key not in names:
+            raise ValueError(f"spread: unknown parameter {key!r} (a Params field, 'friction' or 'A')")
         if not (isinstance(s, (int, float)) and 0 <= s < 1):
             raise ValueError(f"spread[{key!r}]: expected a relative half-width in [0, 1), got {s!r}")
     rng = np.random.default_rng(seed)
@@ -174,7 +178,7 @@ def monte_carlo(n: int, spread: dict[str, float] | None = None, base: Params | N
     for i in range(n):
         changes = {}
         for key, f in factors.items():
-            for name in (FRICTION_GROUP if key == "friction" else (key,)):
+            for name in GROUPS.get(key, (key,)):
                 changes[name] = getattr(base, name) * f[i]
         try:
             draws.append(Draw(base.replace(**changes)))

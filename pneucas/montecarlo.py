@@ -24,7 +24,7 @@ Spec (TOML, paths relative to the spec's folder)::
     [distributions]              # parameter -> distribution of its relative factor
     M = { uniform = 0.2 }        # factor uniform in [0.8, 1.2]
     friction = { uniform = 0.3 } # F_C, F_S, sigma0..2 scaled by one common factor
-    A = { normal = 0.02 }        # factor 1 + 0.02 N(0, 1), clipped to +-3 standard deviations
+    A = { normal = 0.02 }        # both areas A1, A2: factor 1 + 0.02 N(0, 1), clipped to +-3 sd
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ import numpy as np
 
 from ._optional import require
 from ._toml import finite_real, read_toml
-from .batch import FRICTION_GROUP, METRICS, BatchResult, Draw, Scenario, run_batch
+from .batch import GROUPS, METRICS, BatchResult, Draw, Scenario, run_batch
 from .gains import load_gains
 from .params import ParameterError, Params, load
 
@@ -94,8 +94,8 @@ def load_spec(path: str | Path) -> MonteCarloSpec:
     if not isinstance(table, dict):
         raise SpecError(f"{where('distributions')}: expected a table")
     for name, d in table.items():
-        if name != "friction" and name not in Params.names():
-            raise SpecError(f"{where('distributions.' + name)}: unknown parameter (a Params field or 'friction')")
+        if name not in GROUPS and name not in Params.names():
+            raise SpecError(f"{where('distributions.' + name)}: unknown parameter (a Params field, 'friction' or 'A')")
         if not (isinstance(d, dict) and len(d) == 1 and next(iter(d)) in _KINDS):
             raise SpecError(f"{where('distributions.' + name)}: expected {{ uniform = W }} or {{ normal = S }}")
         kind, width = next(iter(d.items()))
@@ -131,7 +131,7 @@ def make_draws(spec: MonteCarloSpec) -> tuple[list[Draw], dict[str, np.ndarray]]
     draws = []
     for i in range(n):
         changes = {p: getattr(spec.base, p) * f[i] for name, f in factors.items()
-                   for p in (FRICTION_GROUP if name == "friction" else (name,))}
+                   for p in GROUPS.get(name, (name,))}
         try:
             draws.append(Draw(spec.base.replace(**changes)))
         except ParameterError as exc:

@@ -68,24 +68,24 @@ class Params:
     # supply (text of §6.1; Table 6.1 prints both 10x too small)
     P_s: float = _f("Pa", "supply pressure (absolute)", "supply")
     P_atm: float = _f("Pa", "atmospheric pressure (absolute)", "supply")
-    # cylinder (Table 6.1)
+    # cylinder (Table 6.1; V01 printed "5 mm^3", 5 cm^3 assumed)
     M: float = _f("kg", "mass of piston and rods", "cylinder")
     L: float = _f("m", "stroke length", "cylinder")
-    A: float = _f("m^2", "piston annulus area", "cylinder")
-    V01: float = _f("m^3", "dead volume of chamber 1 (printed 5 mm^3; 5 cm^3 assumed)", "cylinder")
-    V02: float = _f("m^3", "dead volume of chamber 2", "cylinder")
+    A1: float = _f("m^2", "piston area on the cap side (chamber 1)", "cylinder")
+    V01: float = _f("m^3", "dead volume of chamber 1 (at x_p = -L/2)", "cylinder")
+    V02: float = _f("m^3", "dead volume of chamber 2 (at x_p = +L/2)", "cylinder")
     # gas
     R: float = _f("J/(kg K)", "gas constant of air", "gas")
     T: float = _f("K", "supply air temperature", "gas")
     r: float = _f("-", "ratio of specific heats c_p/c_v", "gas", "gt1")
     alpha: float = _f("-", "polytropic coefficient of the chambers (2.21); adiabatic = r", "gas", "ge1")
-    # valve
+    # valve (u_db from the text of §6.1, Table 6.1 prints 0.05; tau not in the thesis, assumed)
     C_d: float = _f("-", "discharge coefficient", "valve", "unit_interval")
-    w: float = _f("m", "orifice area gradient (22.6 mm^2/mm)", "valve")
+    w: float = _f("m", "orifice area gradient (area per spool displacement)", "valve")
     x_v_max: float = _f("m", "spool displacement limit", "valve")
     k_v: float = _f("m/V", "spool position gain", "valve")
-    u_db: float = _f("V", "deadband half-width (text of §6.1; Table 6.1 prints 0.05)", "valve", "nonnegative")
-    tau: float = _f("s", "spool time constant (2.1), assumed (not in the thesis)", "valve")
+    u_db: float = _f("V", "deadband half-width", "valve", "nonnegative")
+    tau: float = _f("s", "spool time constant (2.1)", "valve")
     u_max: float = _f("V", "input voltage limit", "valve")
     # LuGre friction (Table 6.2)
     sigma0: float = _f("N/m", "bristle stiffness", "friction")
@@ -110,6 +110,8 @@ class Params:
     C: float = _f("m^3/(s Pa)", "ISO 6358 sonic conductance of the fully open valve (flow_model = \"iso6358\")", "valve")
     b: float = _f("-", "ISO 6358 critical pressure ratio (flow_model = \"iso6358\")", "valve", "ratio")
     m: float = _f("-", "ISO 6358 subsonic exponent (flow_model = \"iso6358\")", "valve")
+    # rod-side area (appended last so that the older fields keep their vector() index; A1 took A's)
+    A2: float = _f("m^2", "piston area on the rod side (chamber 2)", "cylinder")
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -132,6 +134,18 @@ class Params:
             raise ParameterError(f"initial.x_v0: must satisfy |x_v0| <= x_v_max = {self.x_v_max!r}, got {self.x_v0!r}")
         if self.u_db >= self.u_max:
             raise ParameterError(f"valve.u_db: must be < u_max = {self.u_max!r}, got {self.u_db!r}")
+
+    @property
+    def A(self) -> float:
+        """The piston area of a symmetric (through-rod) cylinder, ``A1 == A2``, m^2.
+
+        Raises :class:`ParameterError` for a single-rod cylinder (``A1 != A2``), where "the"
+        area is undefined: code written for one area has to choose ``A1`` or ``A2`` there.
+        """
+        if self.A1 != self.A2:
+            raise ParameterError(f"cylinder.A: undefined for a single-rod cylinder (A1 = {self.A1!r}, "
+                                 f"A2 = {self.A2!r}); use A1 (cap side) or A2 (rod side)")
+        return self.A1
 
     # -- conversions -------------------------------------------------------------------------
     @classmethod
@@ -158,10 +172,18 @@ class Params:
         return _canonical()
 
     def replace(self, **changes) -> "Params":
-        """Copy with some fields changed (validated); unknown names raise ``TypeError``."""
-        unknown = sorted(set(changes) - set(self.names()) - set(self.structural_names()))
+        """Copy with some fields changed (validated); unknown names raise ``TypeError``.
+
+        ``A=x`` is a convenience for a symmetric cylinder: it sets both ``A1`` and ``A2`` to
+        ``x`` (with ``A1`` or ``A2`` in the same call it is a :class:`ParameterError`).  Nothing
+        is re-derived: the copy keeps every other value, derived defaults included (they are a
+        property of reading a file, :meth:`from_dict`).
+        """
+        unknown = sorted(set(changes) - set(self.names()) - set(self.structural_names()) - {"A"})
         if unknown:
             raise TypeError(f"unrecognized keyword(s): {', '.join(unknown)}")
+        if "A" in changes:
+            changes = _expand_area(dict(changes))
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, dict[str, float | str]]:
@@ -175,27 +197,151 @@ class Params:
     def from_dict(cls, data: dict, *, source: str = "parameters") -> "Params":
         """Build from a nested ``{section: {name: value}}`` mapping; sections may be partial.
 
-        Missing fields take their canonical values (``data/canonical.toml``).  Unknown sections or keys, a key in the
-        wrong section and non-numeric values raise :class:`ParameterError`.
+        ``[cylinder] A`` alone means ``A1 = A2 = A`` (a symmetric cylinder, the files of earlier
+        versions); ``A`` together with ``A1`` or ``A2``, or one of ``A1``/``A2`` without the
+        other, is a :class:`ParameterError`.  Missing fields take their canonical values
+        (``data/canonical.toml``) where these do not depend on the cylinder, and the derived
+        values of :data:`DERIVED` where they do.  Unknown sections or keys, a key in the wrong
+        section and non-numeric values raise :class:`ParameterError`.
         """
         fields = {f.name: f for f in dataclasses.fields(cls)}
         sections = {f.metadata["section"] for f in fields.values()}
-        values = dict(_canonical_values()) if source != str(CANONICAL_PATH) else {}
+        given: dict = {}
         for section, body in data.items():
             if section not in sections:
                 raise ParameterError(f"{source}: unknown section [{section}] (expected one of {', '.join(sorted(sections))})")
             if not isinstance(body, dict):
                 raise ParameterError(f"{source}: [{section}] must be a table of name = number")
             for name, value in body.items():
-                f = fields.get(name)
+                f = fields.get("A1" if name == "A" else name)
                 if f is None or f.metadata["section"] != section:
                     hint = f" (it belongs in [{f.metadata['section']}])" if f is not None else ""
                     raise ParameterError(f"{section}.{name}: unknown parameter{hint}")
-                values[name] = value
+                given[name] = value
+        if "A" in given:
+            _check_value(fields["A1"], given["A"], name="A")  # the message names the key of the file
+            given = _expand_area(given)
+        elif ("A1" in given) != ("A2" in given):
+            have, lack = ("A1", "A2") if "A1" in given else ("A2", "A1")
+            raise ParameterError(f"cylinder.{lack}: missing; a file giving {have} must give {lack} too "
+                                 "(or A alone for a symmetric cylinder)")
+        if source == str(CANONICAL_PATH):
+            values = given
+        else:
+            values = dict(_canonical_values()) | given
+            _derive_defaults(values, set(given))
         missing = sorted(set(fields) - set(values))
         if missing:
             raise ParameterError(f"{source}: missing parameter(s) {', '.join(missing)}")
         return cls(**values)
+
+
+def _expand_area(values: dict) -> dict:
+    """``A`` -> ``A1 = A2 = A`` in a mapping of field values (``A`` with ``A1``/``A2``: an error)."""
+    both = sorted({"A1", "A2"} & set(values))
+    if both:
+        raise ParameterError(f"cylinder.A: sets both areas of a symmetric cylinder; give A or {' and '.join(both)}, "
+                             "not both")
+    area = values.pop("A")
+    return values | {"A1": area, "A2": area}
+
+
+def initial_pressures(P_s, P_atm, A1, A2, P1_0=None, P2_0=None, middle=None) -> tuple[float, float]:
+    """Initial chamber pressures ``(P1_0, P2_0)`` (Pa) with the piston at rest in force balance.
+
+    The piston force ``A1 P1 - A2 P2 - P_atm (A1 - A2)`` (SPEC §6, (2.22) with two areas)
+    vanishes for ``P2 = P1 + kappa (P1 - P_atm)``, ``kappa = (A1 - A2)/A2`` (exactly ``P2 = P1``
+    for ``A1 == A2``: ``kappa`` is 0.0), i.e. ``P1 = P_atm + (P2 - P_atm)/lam``, ``lam = A1/A2``.
+
+    - Neither given: the cap side at the middle of the range, ``P1 = middle``, by default
+      ``(P_atm + P_s)/2`` (§6.1), the rod side balancing it.  If that balance exceeds ``P_s`` (``lam > 2``), the rod side
+      is at ``P_s`` and the cap side balances it.
+    - One given: the other balances it.  A balance outside ``[P_atm, P_s]`` is a
+      :class:`ParameterError` naming the missing field.
+    - Both given: returned unchanged.
+    """
+    kappa = (A1 - A2) / A2
+
+    def rod(P1):
+        return P1 + kappa * (P1 - P_atm)
+
+    def cap(P2):
+        return P_atm + (P2 - P_atm) * (A2 / A1)
+
+    if P1_0 is None and P2_0 is None:
+        P1_0 = (P_atm + P_s) / 2 if middle is None else middle
+        return (P1_0, rod(P1_0)) if rod(P1_0) <= P_s else (cap(P_s), P_s)
+    if P2_0 is None:
+        P2_0, missing = rod(P1_0), "P2_0"
+    elif P1_0 is None:
+        P1_0, missing = cap(P2_0), "P1_0"
+    else:
+        return P1_0, P2_0
+    value = P2_0 if missing == "P2_0" else P1_0
+    if not P_atm <= value <= P_s:
+        raise ParameterError(f"initial.{missing}: the force balance needs {value!r} Pa, outside [P_atm, P_s] = "
+                             f"[{P_atm!r}, {P_s!r}]; give {missing}")
+    return P1_0, P2_0
+
+
+def _stop_damping(M, k_stop):
+    return 2 * STOP_DAMPING_RATIO * np.sqrt(k_stop * M)
+
+
+def _iso6358_conductance(w, x_v_max, C_d, r, R):
+    from .plant.flow import RHO0_ISO, T0_ISO  # the plant imports this module
+
+    return w * x_v_max * C_d * np.sqrt(r / R * (2 / (r + 1)) ** ((r + 1) / (r - 1))) / (RHO0_ISO * np.sqrt(T0_ISO))
+
+
+def _critical_ratio(r):
+    return (2 / (r + 1)) ** (r / (r - 1))
+
+
+STOP_DAMPING_RATIO = 0.7
+"""Damping ratio of the end-stop contact against the piston mass, ``c_stop/(2 sqrt(k_stop M))``."""
+
+DERIVED = {
+    "c_stop": (("M", "k_stop"), _stop_damping),
+    "C": (("w", "x_v_max", "C_d", "r", "R"), _iso6358_conductance),
+    "b": (("r",), _critical_ratio),
+}
+"""Defaults that depend on the cylinder: field -> (inputs, formula of the inputs).  Pressures
+(``P1_0``, ``P2_0``) are derived together, by :func:`initial_pressures`.
+
+- ``c_stop = 2 zeta sqrt(k_stop M)``, ``zeta`` = :data:`STOP_DAMPING_RATIO` (N s/m);
+- ``C = w x_v_max C_d sqrt(r/R (2/(r+1))^((r+1)/(r-1))) / (rho0 sqrt(T0))``: the ISO 6358
+  conductance whose choked flow equals the fully open nozzle's (m^3/(s Pa));
+- ``b = (2/(r+1))^(r/(r-1))``: the nozzle's critical ratio (2.5).
+
+A file leaving such a field out gets the formula of *its* values, except when every input has
+its canonical value: then the canonical file's value is kept, so that a file differing from the
+thesis's elsewhere gives today's results bit for bit.  Those values are rounded or the thesis's
+own (``c_stop = 4300`` is ``zeta = 0.696``; ``C = 3.9394e-8`` rounds 3.93942e-8; ``b = 0.528``
+rounds 0.52828; ``P1_0 = P2_0 = 305914.8`` Pa is the §6.1 value, 3.45 Pa above the middle
+``(P_atm + P_s)/2`` of the canonical range).
+"""
+
+
+def _derive_defaults(values: dict, given: set) -> None:
+    """Replace the canonical value of each derived field the file left out by its formula (in place)."""
+    canonical = dict(_canonical_values())
+    for k, v in values.items():  # each value valid before any enters a formula (relations: Params)
+        _check_value(_FIELDS[k], v)
+
+    def at_canonical(inputs):
+        return all(values[k] == canonical[k] for k in inputs)
+
+    for name, (inputs, formula) in DERIVED.items():
+        if name not in given and not at_canonical(inputs):
+            values[name] = float(formula(*(values[k] for k in inputs)))
+    pressures = {k: values[k] for k in ("P1_0", "P2_0") if k in given}
+    middle = canonical["P1_0"] if at_canonical(("P_s", "P_atm")) else None  # the §6.1 value (see DERIVED)
+    values["P1_0"], values["P2_0"] = initial_pressures(values["P_s"], values["P_atm"], values["A1"], values["A2"],
+                                                       middle=middle, **pressures)
+
+
+_FIELDS = {f.name: f for f in dataclasses.fields(Params)}
 
 
 @functools.cache
@@ -204,8 +350,8 @@ def _canonical_values() -> tuple[tuple[str, float | str], ...]:
     return tuple((f.name, getattr(p, f.name)) for f in dataclasses.fields(Params))
 
 
-def _check_value(f: dataclasses.Field, value) -> None:
-    where = f"{f.metadata['section']}.{f.name}"
+def _check_value(f: dataclasses.Field, value, name: str | None = None) -> None:
+    where = f"{f.metadata['section']}.{name or f.name}"
     rule = f.metadata["rule"]
     if rule == "choice":
         if value not in f.metadata["choices"]:
@@ -244,12 +390,19 @@ def load(path: str | Path) -> Params:
 
 
 def save(params: Params, path: str | Path) -> None:
-    """Write ``params`` as TOML (atomically), one commented line per value with its unit."""
+    """Write ``params`` as TOML (atomically), one line per value with its unit and what it is.
+
+    Every field is written (both areas ``A1``, ``A2``, never ``A``), so the file reads back to
+    the same values whatever the defaults; the comments describe the fields, not where the
+    canonical values come from (that is ``data/canonical.toml``'s business).
+    """
     from .result import atomic_write
 
     lines = ["# pneucas parameter file (SI units)"]
     by_section: dict[str, list[dataclasses.Field]] = {}
-    for f in dataclasses.fields(params):
+    order = [f for f in dataclasses.fields(params) if f.name != "A2"]
+    order.insert(order.index(_FIELDS["A1"]) + 1, _FIELDS["A2"])  # the two areas side by side
+    for f in order:
         by_section.setdefault(f.metadata["section"], []).append(f)
     for section, fields in by_section.items():
         lines += ["", f"[{section}]"]

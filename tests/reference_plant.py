@@ -36,7 +36,7 @@ __all__ = ["as_params", "critical_ratio", "psi", "chamber_flows", "rhs", "output
 
 OUTPUT_NAMES = ("F_f", "A_v", "m1_dot", "m2_dot", "V1", "V2", "F_stop", "u_lim")
 
-_FIELDS = ("P_s", "P_atm", "M", "L", "A", "V01", "V02", "R", "T", "r", "alpha", "C_d", "w",
+_FIELDS = ("P_s", "P_atm", "M", "L", "A1", "A2", "V01", "V02", "R", "T", "r", "alpha", "C_d", "w",
            "x_v_max", "k_v", "u_db", "tau", "u_max", "sigma0", "sigma1", "sigma2", "v_s", "F_S",
            "F_C", "k_stop", "c_stop")
 
@@ -100,10 +100,10 @@ def _eval(x, u, p, friction):
     m1, m2 = chamber_flows(A_v, P1, P2, p)
     # chambers
     half = p.L / 2.0
-    V1 = p.V01 + p.A * (half + x_p)
-    V2 = p.V02 + p.A * (half - x_p)
-    dP1 = p.alpha * p.R * p.T / V1 * m1 - p.alpha * P1 * p.A * v_p / V1
-    dP2 = p.alpha * p.R * p.T / V2 * m2 + p.alpha * P2 * p.A * v_p / V2
+    V1 = p.V01 + p.A1 * (half + x_p)
+    V2 = p.V02 + p.A2 * (half - x_p)
+    dP1 = p.alpha * p.R * p.T / V1 * m1 - p.alpha * P1 * p.A1 * v_p / V1
+    dP2 = p.alpha * p.R * p.T / V2 * m2 + p.alpha * P2 * p.A2 * v_p / V2
     # end stops
     F_stop = 0.0
     d_r = x_p - half
@@ -122,7 +122,8 @@ def _eval(x, u, p, friction):
         F_f = 0.0
     else:
         raise ValueError(f"friction: expected 'lugre' or 'none', got {friction!r}")
-    dv_p = ((P1 - P2) * p.A - F_f + F_stop) / p.M
+    # the rod side sees the atmosphere on the rod's cross-section A1 - A2 (SPEC §6)
+    dv_p = (P1 * p.A1 - P2 * p.A2 - p.P_atm * (p.A1 - p.A2) - F_f + F_stop) / p.M
     xdot = (dx_v, dP1, dP2, dv_p, v_p, dz)
     return xdot, (F_f, A_v, m1, m2, V1, V2, F_stop, u_lim)
 

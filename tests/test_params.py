@@ -15,7 +15,7 @@ from pneucas.params import CANONICAL_PATH, ParameterError, Params, load, save, s
 # SPEC §1 "Canonical parameters", typed from the table (not read from canonical.toml).
 SPEC_TABLE = {
     "P_s": 509851.1, "P_atm": 101971.6,
-    "M": 1.91, "L": 0.5, "A": 10.6e-4,
+    "M": 1.91, "L": 0.5, "A1": 10.6e-4, "A2": 10.6e-4,  # the table's one A: a symmetric cylinder
     "V01": 5e-6, "V02": 5e-6,
     "R": 287.0, "T": 300.0, "r": 1.4, "alpha": 1.4,  # plant alpha = r
     "C_d": 0.7, "w": 0.0226,
@@ -61,7 +61,8 @@ def test_canonical_initial_state(canonical):
 def test_canonical_file_is_complete():
     """The shipped file must state every value (defaults are taken from it)."""
     data = tomllib.loads(CANONICAL_PATH.read_text(encoding="utf-8"))
-    assert {name for body in data.values() for name in body} == set(Params.names()) | STRUCTURAL_FIELDS
+    keys = {name for body in data.values() for name in body}
+    assert keys == (set(Params.names()) - {"A1", "A2"}) | {"A"} | STRUCTURAL_FIELDS  # A: both areas
 
 
 def test_frozen(canonical):
@@ -85,13 +86,20 @@ def test_save_load_round_trip_canonical(canonical, tmp_path):
 
 def test_save_load_round_trip_awkward_values(canonical, tmp_path):
     """Values needing all 17 digits, tiny and subnormal numbers survive exactly."""
-    p = canonical.replace(M=1 / 3, P_s=509851.1 * (1 + 2**-50), A=math.pi * 1e-4, x_v0=-1e-300,
+    p = canonical.replace(M=1 / 3, P_s=509851.1 * (1 + 2**-50), A1=math.pi * 1e-4, A2=math.e * 1e-4, x_v0=-1e-300,
                           z0=5e-324, v_p0=-0.1 + 0.2, sigma1=0.0, T=293.15 + 1e-12)
     path = tmp_path / "p.toml"
     save(p, path)
     back = load(path)
     assert _bits(back) == _bits(p)
     assert back == p
+
+
+def test_canonical_has_the_legacy_index_layout():
+    """A1 has A's old vector() index (4), A2 is appended last: older indices keep their meaning."""
+    names = Params.names()
+    assert names.index("A1") == 4 and names[-1] == "A2"
+    assert names[:4] == ("P_s", "P_atm", "M", "L") and names[-4:-1] == ("C", "b", "m")
 
 
 def test_saved_file_has_sections_of_to_dict(canonical, tmp_path):
@@ -185,8 +193,9 @@ def test_partial_file_overrides_only_given_values(canonical, tmp_path):
     path.write_text("# partial\n[cylinder]\nM = 2.5\n\n[friction]\nF_C = 30.0\nF_S = 40.0\n")
     p = load(path)
     assert (p.M, p.F_C, p.F_S) == (2.5, 30.0, 40.0)
+    assert p.c_stop == 2 * 0.7 * math.sqrt(5e6 * 2.5)  # derived from the file's M (see test_derived_*)
     for name in Params.names():
-        if name not in ("M", "F_C", "F_S"):
+        if name not in ("M", "F_C", "F_S", "c_stop"):
             assert getattr(p, name) == getattr(canonical, name), name
 
 
@@ -212,7 +221,7 @@ def test_symbolic_one_symbol_per_field(canonical):
         assert ca.is_equal(sym, p[i])
     assert set(vars(ns)) == set(names)
     # the symbols line up with Params.vector(): evaluate a few expressions numerically
-    f = ca.Function("f", [p], [ca.vertcat(ns.P_s - ns.P_atm, ns.A * ns.L / 2 + ns.V01, ns.F_S / ns.F_C)])
+    f = ca.Function("f", [p], [ca.vertcat(ns.P_s - ns.P_atm, ns.A1 * ns.L / 2 + ns.V01, ns.F_S / ns.F_C)])
     np.testing.assert_allclose(np.asarray(f(canonical.vector())).ravel(),
                                [509851.1 - 101971.6, 10.6e-4 * 0.25 + 5e-6, 38.5 / 32.9], rtol=1e-15)
 

@@ -62,8 +62,8 @@ def error_scale(x, u, p=P, friction="lugre"):
     psi_max = ref.psi(max(q.P_s, P1, P2), 0.0, q)  # the largest possible flux (choked from the highest pressure)
     flux = abs(o["A_v"]) * psi_max
     s_xv = (q.k_v * u_e + abs(x_v)) / q.tau
-    s_P1 = q.alpha * (q.R * q.T * flux + P1 * q.A * abs(v)) / abs(o["V1"])
-    s_P2 = q.alpha * (q.R * q.T * flux + P2 * q.A * abs(v)) / abs(o["V2"])
+    s_P1 = q.alpha * (q.R * q.T * flux + P1 * q.A1 * abs(v)) / abs(o["V1"])
+    s_P2 = q.alpha * (q.R * q.T * flux + P2 * q.A2 * abs(v)) / abs(o["V2"])
     if friction == "lugre":
         g = (q.F_C + (q.F_S - q.F_C) * math.exp(-(v / q.v_s) ** 2)) / q.sigma0
         s_z = abs(v) + abs(v * z / g)
@@ -71,7 +71,7 @@ def error_scale(x, u, p=P, friction="lugre"):
     else:
         s_z = s_F = 0.0
     s_stop = q.k_stop * max(abs(x_p) - q.L / 2, 0.0) + q.c_stop * abs(v)
-    s_vp = ((P1 + P2) * q.A + s_F + s_stop) / q.M
+    s_vp = (P1 * q.A1 + P2 * q.A2 + q.P_atm * abs(q.A1 - q.A2) + s_F + s_stop) / q.M
     return np.array([s_xv, s_P1, s_P2, s_vp, abs(v), s_z])
 
 
@@ -106,7 +106,7 @@ def test_bound_plant_equals_reference(friction):
 def test_plant_equals_reference_for_perturbed_parameters(friction):
     """Parameters really enter as inputs: a different parameter set, same agreement."""
     rng = np.random.default_rng(12)
-    q = P.replace(**{n: getattr(P, n) * rng.uniform(0.8, 1.2) for n in ("A", "M", "V01", "V02", "C_d", "w", "tau",
+    q = P.replace(**{n: getattr(P, n) * rng.uniform(0.8, 1.2) for n in ("A1", "A2", "M", "V01", "V02", "C_d", "w", "tau",
                                                                           "k_v", "u_db", "sigma0", "sigma1", "k_stop")},
                   alpha=1.2, x_v_max=0.9e-3)
     X, U = random_states(200, seed=13, beyond=2e-3)
@@ -197,7 +197,7 @@ def test_parameter_jacobian_finite_and_matches_central_differences():
     Jn = np.asarray(J(x0, u0, PV))
     assert np.all(np.isfinite(Jn))
     names = Params.names()
-    for name in ("A", "M", "V01", "C_d", "w", "tau", "k_v", "u_db", "sigma0", "sigma1", "sigma2", "v_s", "F_S",
+    for name in ("A1", "A2", "M", "V01", "C_d", "w", "tau", "k_v", "u_db", "sigma0", "sigma1", "sigma2", "v_s", "F_S",
                  "F_C", "P_s", "P_atm", "alpha", "r", "T"):
         i = names.index(name)
         hstep = 1e-6 * abs(PV[i])

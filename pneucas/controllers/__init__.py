@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from . import backstepping, cascade, dabsmc, smc
-from .base import LawResult, Measurement, valve_command
+from .base import LawResult, Measurement, model_acceleration, valve_command
 from .friction_comp import model_friction, no_friction
 
 __all__ = ["Design", "DESIGNS", "design", "Measurement", "LawResult", "valve_command"]
@@ -51,8 +51,8 @@ class Design:
         parameters by attribute, ``options`` as in :mod:`pneucas.gains`.
 
         ``acceleration_observer``: SMC, cascade and backstepping replace ``m.a_p`` by the
-        model-based ``((P1 - P2) A - F_hat)/M`` of (2.22) with their own friction estimate
-        (DAB-SMC has its observer (5.134), option ``acceleration``).
+        model-based ``(A2 P_L - F_hat)/M`` of (2.22) with their own friction estimate
+        (:func:`.base.model_acceleration`; DAB-SMC has its observer (5.134), option ``acceleration``).
         """
         self.check(compensation)
         if self.name == "dabsmc":
@@ -60,7 +60,7 @@ class Design:
                               options.get("fhat_dot", dabsmc.FHAT_DOT[0]), options.get("v_smooth", 0.0))
         fric = model_friction(m.v_p, xi["z_hat"], p, options["k_sm"]) if compensation == "model" else no_friction()
         if acceleration_observer:
-            m = replace(m, a_p=((m.P1 - m.P2) * p.A - fric.F_hat) / p.M)
+            m = replace(m, a_p=model_acceleration(m, fric.F_hat, p))
         res = _CLASSIC[self.name].law(m, fric, g, p)
         return LawResult(res.N, {**fric.state_rates, **res.state_rates}, {**res.signals, "F_f_hat": fric.F_hat})
 

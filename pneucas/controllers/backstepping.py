@@ -10,11 +10,15 @@
 (the print's ``x_d''`` inside (5.77)/(5.80) is ``x_d'''`` by the derivation), which makes
 ``V3' = -k1 e1^2 - k2 e2^2 - k3 e3^2`` for ``V3 = (e1^2 + e2^2 + e3^2)/2`` when
 ``F_hat = F_f``.  ``e1''`` and ``e2'`` contain ``v_p'``: the measured acceleration is used.
+
+Two areas (SPEC §6, :mod:`.base`): ``e3 = P_L - alpha2`` (5.75) with the load pressure, ``A``
+of ``alpha2`` (5.74) and of ``-(A/M) e2`` in ``N`` (5.80) is ``A2``; with the force ``A2 P_L``
+and ``P_L' = p + b A_v`` the steps (5.70)-(5.80) are the printed ones.
 """
 
 from __future__ import annotations
 
-from .base import LawResult, pneumatic_terms
+from .base import LawResult, load_pressure, pneumatic_terms
 
 __all__ = ["GAINS", "law"]
 
@@ -28,8 +32,8 @@ def law(m, fric, g, p) -> LawResult:
     e1, e1_d, e1_dd = m.x_p - x_d, m.v_p - xd1, m.a_p - xd2
     e2 = e1_d + g.k1 * e1  # (5.68)-(5.69)
     e2_d = e1_dd + g.k1 * e1_d
-    alpha2 = (fric.F_hat + p.M * (xd2 - g.k2 * e2 - g.k1 * e1_d - e1)) / p.A  # (5.74)
-    e3 = (m.P1 - m.P2) - alpha2  # (5.75)
-    alpha2_d = (fric.rate(m.a_p) + p.M * (xd3 - g.k2 * e2_d - g.k1 * e1_dd - e1_d)) / p.A
-    N = -g.k3 * e3 - pneumatic_terms(m, p)[0] - p.A / p.M * e2 + alpha2_d  # (5.80)
+    alpha2 = (fric.F_hat + p.M * (xd2 - g.k2 * e2 - g.k1 * e1_d - e1)) / p.A2  # (5.74), A2
+    e3 = load_pressure(m, p) - alpha2  # (5.75), P_L
+    alpha2_d = (fric.rate(m.a_p) + p.M * (xd3 - g.k2 * e2_d - g.k1 * e1_dd - e1_d)) / p.A2
+    N = -g.k3 * e3 - pneumatic_terms(m, p)[0] - p.A2 / p.M * e2 + alpha2_d  # (5.80), A2
     return LawResult(N, signals={"e2": e2, "e3": e3})

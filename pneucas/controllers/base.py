@@ -8,6 +8,22 @@ dynamics as ``P_Delta' = p + b A_v`` (5.18) with
 - ``p = -r A v_p (P1/V1 + P2/V2)`` (5.14; the printed second denominator ``V_o1`` is ``V_o2``),
 - ``b = r R T (psi_1/V1 + psi_2/V2)`` (5.17), ``psi_i`` chosen by the switching rule (5.3).
 
+Two piston areas (SPEC §6; the thesis's cylinder is symmetric).  With ``A1`` on the cap side
+and ``A2`` on the rod side the piston force is ``A1 P1 - A2 P2 - P_atm (A1 - A2)``
+(:func:`pneucas.plant.piston.pneumatic_force`).  The laws keep the thesis's form with
+
+- the *load pressure* ``P_L = F_p/A2 = (P1 - P2) + kappa (P1 - P_atm)``, ``kappa = (A1 -
+  A2)/A2``, in place of ``P_Delta = P1 - P2``, and the area ``A2`` in place of ``A``: the
+  force is ``A2 P_L`` exactly;
+- ``P_L' = lam P1' - P2'``, ``lam = A1/A2`` (``P_atm`` constant), so along the design model
+  (static valve, ``alpha = r``) ``P_L' = p + b A_v`` (5.18) with
+  ``p = -r A2 v_p (lam^2 P1/V1 + P2/V2)`` (5.14) (from ``lam A1 = lam^2 A2``) and
+  ``b = r R T (lam psi_1/V1 + psi_2/V2)`` (5.17).
+
+For a symmetric cylinder ``kappa`` is exactly 0.0 and ``lam`` exactly 1.0, so every
+expression performs the thesis's floating-point operations (``x + 0.0 kappa``, ``1.0 x``): the
+results do not move by one bit.  :func:`load_pressure` is the one place these are formed.
+
 Resolving ``b`` without circularity.  ``b`` depends on the sign of ``A_v`` (charging chamber 1
 and exhausting chamber 2 for ``A_v >= 0``, the reverse for ``A_v < 0``), while the law gives
 ``A_v = N/b`` for a demanded rate ``N`` (Pa/s).  Both branches ``b+`` and ``b-`` are positive
@@ -21,7 +37,7 @@ thesis never evaluates numerically).  To keep ``b`` positive if a pressure estim
 
 References
 ----------
-Thesis (5.9)-(5.18), (5.34); SPEC §2 "Controllers".
+Thesis (5.9)-(5.18), (5.34); SPEC §2 "Controllers", §6 (two areas).
 """
 
 from __future__ import annotations
@@ -34,7 +50,8 @@ import numpy as np
 
 from ..plant import chamber, flow, valve
 
-__all__ = ["Measurement", "LawResult", "pneumatic_terms", "control_gain", "valve_command", "measured_acceleration"]
+__all__ = ["Measurement", "LawResult", "AreaRatios", "area_ratios", "load_pressure", "model_acceleration",
+           "pneumatic_terms", "control_gain", "valve_command", "measured_acceleration"]
 
 
 @dataclass(frozen=True)
@@ -68,13 +85,45 @@ class LawResult:
     signals: dict = field(default_factory=dict)
 
 
-def pneumatic_terms(m: Measurement, p: SimpleNamespace):
-    """``(p_term, b_plus, b_minus)`` of (5.14) and (5.17) at the measured state.
+@dataclass(frozen=True)
+class AreaRatios:
+    """``kappa = (A1 - A2)/A2`` and ``lam = A1/A2`` (dimensionless; 0.0 and 1.0 exactly when
+    ``A1 == A2``)."""
 
-    ``p_term`` Pa/s; ``b_plus`` (``A_v >= 0``) and ``b_minus`` (``A_v < 0``) in Pa/(m^2 s).
+    kappa: ca.SX
+    lam: ca.SX
+
+
+def area_ratios(p: SimpleNamespace) -> AreaRatios:
+    """The area ratios of the design model with two areas (module docstring)."""
+    return AreaRatios((p.A1 - p.A2) / p.A2, p.A1 / p.A2)
+
+
+def load_pressure(m: Measurement, p: SimpleNamespace):
+    """Load pressure ``P_L = (P1 - P2) + kappa (P1 - P_atm)``, Pa: the piston force over ``A2``.
+
+    Replaces the thesis's ``P_Delta = P1 - P2`` (5.12) in every law; equal to it, bit for bit,
+    for a symmetric cylinder.
     """
-    V1, V2 = chamber.volumes(m.x_p, p.V01, p.V02, p.A, p.L)
-    p_term = -p.r * p.A * m.v_p * (m.P1 / V1 + m.P2 / V2)  # (5.14)
+    return (m.P1 - m.P2) + area_ratios(p).kappa * (m.P1 - p.P_atm)
+
+
+def model_acceleration(m: Measurement, F_hat, p: SimpleNamespace):
+    """Model acceleration ``(A2 P_L - F_hat)/M`` (m/s^2): (2.22) with the friction estimate
+    ``F_hat``, as in (5.29) and (5.134) with ``P_Delta A`` -> ``P_L A2``."""
+    return (load_pressure(m, p) * p.A2 - F_hat) / p.M
+
+
+def pneumatic_terms(m: Measurement, p: SimpleNamespace):
+    """``(p_term, b_plus, b_minus)`` of (5.14) and (5.17) at the measured state, two areas.
+
+    ``p_term = -r A2 v_p (lam^2 P1/V1 + P2/V2)`` Pa/s; ``b_plus`` (``A_v >= 0``) and ``b_minus``
+    (``A_v < 0``) ``= r R T (lam psi_1/V1 + psi_2/V2)`` in Pa/(m^2 s): ``P_L' = p + b A_v``.
+    ``lam^2`` is written ``lam*lam`` so that it is exactly 1.0 for ``A1 == A2``.
+    """
+    V1, V2 = chamber.volumes(m.x_p, p.V01, p.V02, p.A1, p.A2, p.L)
+    lam = area_ratios(p).lam
+    p_term = -p.r * p.A2 * m.v_p * (lam * lam * m.P1 / V1 + m.P2 / V2)  # (5.14), two areas
     gas = (p.C_d, p.T, p.R, p.r)
     floor = 0.01 * p.C_d * p.P_s / ca.sqrt(p.T) * ca.sqrt(p.r / p.R * (2 / (p.r + 1)) ** ((p.r + 1) / (p.r - 1)))
 
@@ -82,8 +131,8 @@ def pneumatic_terms(m: Measurement, p: SimpleNamespace):
         return ca.fmax(flow.nozzle_flux(P_from, P_to, *gas), floor)
 
     rRT = p.r * p.R * p.T
-    b_plus = rRT * (psi(p.P_s, m.P1) / V1 + psi(m.P2, p.P_atm) / V2)  # (5.17), A_v >= 0
-    b_minus = rRT * (psi(m.P1, p.P_atm) / V1 + psi(p.P_s, m.P2) / V2)  # (5.17), A_v < 0
+    b_plus = rRT * (lam * psi(p.P_s, m.P1) / V1 + psi(m.P2, p.P_atm) / V2)  # (5.17), A_v >= 0
+    b_minus = rRT * (lam * psi(m.P1, p.P_atm) / V1 + psi(p.P_s, m.P2) / V2)  # (5.17), A_v < 0
     return p_term, b_plus, b_minus
 
 

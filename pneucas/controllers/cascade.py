@@ -6,11 +6,15 @@ Mechanical loop: ``x_r' = x_d' - lam e``, ``s = e' + lam e`` (5.49) and the desi
 which gives ``V' = -K_D s^2 - k_p P~^2`` (5.55) for ``V = M s^2/2 + P~^2/2`` (5.51) when
 ``F_hat = F_f``.  ``P_Delta_d' = (M x_r''' - K_D s' + F_hat')/A`` needs ``v_p'`` (in ``e''``);
 the measured acceleration is used.  Table 6.3 names ``K_D`` "k_v".
+
+Two areas (SPEC §6, :mod:`.base`): the pressure loop tracks the load pressure, ``P~ = P_L -
+F_d/A2`` in (5.46)-(5.47), and ``A`` of (5.48)-(5.54) is ``A2``; since the force is ``A2 P_L``
+and ``P_L' = p + b A_v``, (5.51)-(5.55) hold as printed with these two substitutions.
 """
 
 from __future__ import annotations
 
-from .base import LawResult, pneumatic_terms
+from .base import LawResult, load_pressure, pneumatic_terms
 
 __all__ = ["GAINS", "law"]
 
@@ -25,7 +29,7 @@ def law(m, fric, g, p) -> LawResult:
     s = e_d + g.lam * e  # (5.49)
     s_d = e_dd + g.lam * e_d
     F_d = p.M * (xd2 - g.lam * e_d) - g.K_D * s + fric.F_hat  # (5.48), x_r'' = x_d'' - lam e'
-    P_tilde = (m.P1 - m.P2) - F_d / p.A  # (5.46)-(5.47)
-    P_d_dot = (p.M * (xd3 - g.lam * e_dd) - g.K_D * s_d + fric.rate(m.a_p)) / p.A
-    N = P_d_dot - p.A * s - pneumatic_terms(m, p)[0] - g.k_p * P_tilde  # (5.54)
+    P_tilde = load_pressure(m, p) - F_d / p.A2  # (5.46)-(5.47), P_L
+    P_d_dot = (p.M * (xd3 - g.lam * e_dd) - g.K_D * s_d + fric.rate(m.a_p)) / p.A2
+    N = P_d_dot - p.A2 * s - pneumatic_terms(m, p)[0] - g.k_p * P_tilde  # (5.54)
     return LawResult(N, signals={"s": s, "P_tilde": P_tilde})

@@ -51,6 +51,11 @@ for ``d/dt (gamma s~^2/2) = -gamma s~ s_hat'``; ``variant="printed"`` keeps them
 ``g(v)`` contains sigma0 (3.10): the controller uses its *nominal* sigma0 (and the identified
 F_C, F_S, v_s, §6.5 prerequisite (1)); using the estimate would make ``g`` time-varying, a term
 the derivation (5.98) does not have.
+
+Two areas (SPEC §6, :mod:`.base`): ``e3 = P_L - alpha2`` with the load pressure, and every
+``A`` of (5.106)-(5.134) (``alpha2``, the ``M/A`` terms of the law, ``F_hat'/A``, the lead
+``G2 + M/A (k1 + k2)`` and ``P_Delta A`` in the observer (5.134), which becomes ``P_L A2``) is
+``A2``; with the force ``A2 P_L`` and ``P_L' = p + b A_v`` (5.112)-(5.124) are unchanged.
 """
 
 from __future__ import annotations
@@ -58,7 +63,7 @@ from __future__ import annotations
 import casadi as ca
 
 from .. import friction as fr
-from .base import LawResult, pneumatic_terms
+from .base import LawResult, load_pressure, model_acceleration, pneumatic_terms
 
 __all__ = ["GAINS", "ADAPTIVE_STATES", "VARIANTS", "FHAT_DOT", "law"]
 
@@ -95,25 +100,25 @@ def law(m, xi: dict, g, p, adaptive: bool, acceleration: str, variant: str, fhat
         }
     else:
         F_hat = ca.SX(0)
-    alpha2 = (p.M * (xd2 - e1 - g.k1 * e1_d - g.k2 * e2) + F_hat) / p.A  # (5.106)
-    e3 = (m.P1 - m.P2) - alpha2  # (5.113)
+    alpha2 = (p.M * (xd2 - e1 - g.k1 * e1_d - g.k2 * e2) + F_hat) / p.A2  # (5.106), A2
+    e3 = load_pressure(m, p) - alpha2  # (5.113), P_L
     s = g.Gamma1 * e1 + g.Gamma2 * e2 + e3  # (5.118)
-    lead = g.Gamma2 + p.M / p.A * (g.k1 + g.k2)
-    a_obs = ((m.P1 - m.P2) * p.A - F_hat) / p.M + g.Gamma3 / lead * s  # (5.134)
+    lead = g.Gamma2 + p.M / p.A2 * (g.k1 + g.k2)
+    a_obs = model_acceleration(m, F_hat, p) + g.Gamma3 / lead * s  # (5.134), P_L A2
     a = a_obs if acceleration == "observer" else m.a_p
     p_hat = pneumatic_terms(m, p)[0]
     if variant == "derived":
         N = (-g.k3 * s - g.eta * ca.sign(s) - p_hat - g.Gamma1 * e1_d - g.Gamma2 * (a - xd2 + g.k1 * e1_d)
-             + p.M / p.A * (xd3 - e1_d - g.k1 * (a - xd2) - g.k2 * (a - xd2 + g.k1 * e1_d)))
+             + p.M / p.A2 * (xd3 - e1_d - g.k1 * (a - xd2) - g.k2 * (a - xd2 + g.k1 * e1_d)))
     else:  # (5.131) as printed
-        N = (p.M / p.A * (xd2 + g.k1 * xd1 - e1_d) - lead * a - g.Gamma1 * e1_d
+        N = (p.M / p.A2 * (xd2 + g.k1 * xd1 - e1_d) - lead * a - g.Gamma1 * e1_d
              - (g.Gamma2 - g.k2) * (g.k1 * e1_d - xd2) - g.k3 * s - g.eta * ca.sign(s) - p_hat)
     signals = {"e2": e2, "e3": e3, "s": s, "F_f_hat": F_hat, "a_hat": a}
     if adaptive:
         F_hat_dot = _estimate_rate(F_hat, xi, rates, v, a)
         signals["F_f_hat_dot"] = F_hat_dot
         if fhat_dot == "exact":
-            N = N + F_hat_dot / p.A  # e3' of (5.115) contains -F_hat'/A
+            N = N + F_hat_dot / p.A2  # e3' of (5.115) contains -F_hat'/A2
     return LawResult(N, rates, signals)
 
 

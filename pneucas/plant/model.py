@@ -7,7 +7,8 @@ an input (differentiable), and :meth:`Plant.bind` folds numbers in for fast eval
 
 References
 ----------
-Thesis (2.23) with LuGre (3.10) = (5.89); SPEC §1.
+Thesis (2.23) with LuGre (3.10) = (5.89); SPEC §1, and §6 for the two piston areas ``A1``
+(cap side) and ``A2`` (rod side) of :mod:`.chamber` and :func:`.piston.pneumatic_force`.
 """
 
 from __future__ import annotations
@@ -81,14 +82,14 @@ def equations(x, u, p, friction: str = "lugre", flow_model: str = "nozzle") -> d
     u_e = valve.deadband(u_lim, p.u_db)
     A_v = valve.orifice_area(x_v, p.w, p.x_v_max)
     m1_dot, m2_dot = FLOW_MODELS[flow_model](A_v, P1, P2, p)  # (2.7): chamber 1 switches on A_v, 2 on -A_v
-    V1, V2 = chamber.volumes(x_p, p.V01, p.V02, p.A, p.L)
+    V1, V2 = chamber.volumes(x_p, p.V01, p.V02, p.A1, p.A2, p.L)
     zdot, F_f = FRICTION_MODELS[friction](v_p, z, p)
     F_stop = piston.stop_force(x_p, v_p, p.L, p.k_stop, p.c_stop)
     xdot = [
         valve.spool_rate(x_v, u_e, p.k_v, p.tau),
-        chamber.pressure_rate(P1, V1, p.A * v_p, m1_dot, p.alpha, p.R, p.T),
-        chamber.pressure_rate(P2, V2, -p.A * v_p, m2_dot, p.alpha, p.R, p.T),
-        piston.acceleration(P1, P2, F_f, F_stop, p.A, p.M),
+        chamber.pressure_rate(P1, V1, p.A1 * v_p, m1_dot, p.alpha, p.R, p.T),
+        chamber.pressure_rate(P2, V2, -p.A2 * v_p, m2_dot, p.alpha, p.R, p.T),
+        piston.acceleration(piston.pneumatic_force(P1, P2, p.P_atm, p.A1, p.A2), F_f, F_stop, p.M),
         v_p,
         zdot,
     ]

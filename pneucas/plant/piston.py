@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-__all__ = ["stop_force", "acceleration"]
+__all__ = ["stop_force", "pneumatic_force", "acceleration"]
 
 
 def stop_force(x_p, v_p, L, k_stop, c_stop):
@@ -32,6 +32,18 @@ def stop_force(x_p, v_p, L, k_stop, c_stop):
     return push_right - push_left
 
 
-def acceleration(P1, P2, F_f, F_stop, A, M):
-    """Piston acceleration ``v_p' = ((P1 - P2) A - F_f + F_stop)/M`` (2.22), m/s^2."""
-    return ((P1 - P2) * A - F_f + F_stop) / M
+def pneumatic_force(P1, P2, P_atm, A1, A2):
+    """Net pressure force on the piston, ``F_p = A1 P1 - A2 P2 - P_atm (A1 - A2)``, N.
+
+    (2.22) generalized to a single-rod cylinder (SPEC §6): the cap side ``A1`` sees ``P1``, the
+    annulus ``A2`` sees ``P2``, and the rod's cross-section ``A1 - A2`` the atmosphere.  Written
+    as ``(P1 - P2) A2 + (A1 - A2)(P1 - P_atm)`` so that with ``A1 == A2`` the second term is
+    exactly 0.0 and the result is bit for bit the thesis's ``(P1 - P2) A``.
+    """
+    return (P1 - P2) * A2 + (A1 - A2) * (P1 - P_atm)
+
+
+def acceleration(F_p, F_f, F_stop, M):
+    """Piston acceleration ``v_p' = (F_p - F_f + F_stop)/M`` (2.22), m/s^2; ``F_p`` of
+    :func:`pneumatic_force`."""
+    return (F_p - F_f + F_stop) / M
