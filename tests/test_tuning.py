@@ -326,6 +326,16 @@ BAD_SPECS = [
     ("option-of-another-controller", GOOD + "[options]\nv_smooth = 1e-3\n", "options.v_smooth"),
     ("bad-option-value", GOOD + "[options]\nk_sm = -1.0\n", "options.k_sm"),
     ("options-not-a-table", "options = 3\n" + GOOD, "options"),
+    ("plant-not-a-string", "plant = 3\n" + GOOD, "plant"),
+    ("plant-file-missing", 'plant = "nosuch.toml"\n' + GOOD, "nosuch.toml"),
+    ("plant-file-not-parameters", 'plant = "bad.toml"\n' + GOOD, "plant: "),  # the spec itself
+    ("controller-model-missing", 'controller_model = "nosuch.toml"\n' + GOOD, "controller_model: "),
+    ("scale-not-a-pair", _edit("[10.0, 5000.0]", "{scale = [0.5]}"), "tune.k3.scale"),
+    ("scale-excludes-the-start", _edit("[10.0, 5000.0]", "{scale = [2.0, 10.0]}"), "tune.k3.scale"),
+    ("scale-nonpositive", _edit("[10.0, 5000.0]", "{scale = [0.0, 10.0]}"), "tune.k3.scale[0]"),
+    ("scale-nan", _edit("[10.0, 5000.0]", "{scale = [nan, 10.0]}"), "tune.k3.scale[0]"),
+    ("scale-unknown-key", _edit("[10.0, 5000.0]", "{factor = [0.1, 10.0]}"), "tune.k3.factor"),
+    ("scale-missing", _edit("[10.0, 5000.0]", "{}"), "tune.k3"),
 ]
 SUBPROCESS_CASES = ("unknown-controller", "lower-above-upper", "toml-syntax-error", "missing-file")
 

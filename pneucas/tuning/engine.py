@@ -113,8 +113,9 @@ def _runs(spec: TuningSpec):
     nominal = spec.nominal  # the controller's model; the scenarios perturb the plant
     alpha = spec.base.observer.get("alpha", 1.4)
     loops = {r: build_closed_loop(spec.controller, r, spec.friction, spec.compensation, spec.observer,
-                                  spec.base.options, alpha, spec.dt, spec.sensors) for r in spec.references}
-    return nominal, loops, spec.plant_params(nominal)
+                                  spec.base.options, alpha, spec.dt, spec.sensors,
+                                  flow_model=spec.plant_nominal.flow_model) for r in spec.references}
+    return nominal, loops, spec.plant_params()
 
 
 def run_cost(e, u, w: dict, dt: float):

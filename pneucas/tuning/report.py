@@ -5,10 +5,12 @@ controller keeping its nominal model (only the plant is perturbed):
 
 - every reference on the nominal plant (the references not tuned on are held out);
 - every reference with the plant's friction (all of sigma0, sigma1, sigma2, F_S, F_C) 30, 40
-  and 50 % below and above the controller's model (held out, unless the spec tunes on that
-  plant and reference: then "tuned on");
-- ``draws`` plant parameter draws never used in tuning (mass +-20 %, friction +-30 %, uniform,
-  fixed seed) on the tuned references: the median of every metric over the draws.
+  and 50 % below and above the spec's plant (:attr:`TuningSpec.plant_nominal`: its ``plant``
+  file, else the controller's model; held out, unless the spec tunes on that plant and
+  reference: then "tuned on");
+- ``draws`` plant parameter draws around the same plant, never used in tuning (mass +-20 %,
+  friction +-30 %, uniform, fixed seed) on the tuned references: the median of every metric
+  over the draws.
 
 Every gain set is run on the same cases and judged on every term of the cost — tracking (RMS
 and max |e| after 1 s), effort (RMS u) and smoothness (RMS du/dt, mean |du| per step, share of
@@ -37,7 +39,7 @@ TERMS = {  # metric: (column title, format)
     "rms_du_Vps": ("RMS du/dt [V/s]", ".3g"), "mean_abs_du_V": ("mean \\|du\\| per step [V]", ".3g"),
     "sat_pct": ("at +-u_max [%]", ".3g"),
 }
-FRICTION_MISMATCH = (0.5, 0.6, 0.7, 1.3, 1.4, 1.5)  # plant friction / the controller's model friction
+FRICTION_MISMATCH = (0.5, 0.6, 0.7, 1.3, 1.4, 1.5)  # plant friction / the spec's plant friction
 
 
 def metrics(res, u_max: float) -> dict:
@@ -76,7 +78,8 @@ def _run(spec: TuningSpec, gains: Gains, ref: str, plant: Params, duration: floa
 
 def held_out(spec: TuningSpec, sets: dict[str, Gains], draws: int = 100, duration: float = 20.0) -> list[dict]:
     """Rows ``{case, held_out, set, <TERMS>}`` for every case and gain set (see the module docstring)."""
-    nominal = spec.nominal
+    nominal = spec.plant_nominal
+    basis = "the model" if spec.plant is None else "the plant file"
     others = [r for r in REFERENCES if r not in spec.references]
     cases = []
     for ref in others + list(spec.references):
@@ -87,10 +90,10 @@ def held_out(spec: TuningSpec, sets: dict[str, Gains], draws: int = 100, duratio
         for f in FRICTION_MISMATCH:
             plant = nominal.replace(**{k: getattr(nominal, k) * f for k in FRICTION_FIELDS})
             held = ref in others or not any(np.array_equal(plant.vector(), t) for t in tuned_on)
-            cases.append((f"{ref}, plant friction {(f - 1) * 100:+.0f} % vs the model "
+            cases.append((f"{ref}, plant friction {(f - 1) * 100:+.0f} % vs {basis} "
                           f"({'held out' if held else 'tuned on'})", held, ref, [plant]))
     if draws:
-        ps = parameter_draws(draws, nominal=spec.nominal)
+        ps = parameter_draws(draws, nominal=nominal)
         for ref in spec.references:
             cases.append((f"{ref}, {draws} parameter draws (held out): medians", True, ref, ps))
     jobs = [(case, name, g, ref, p) for case, _, ref, plants in cases for name, g in sets.items() for p in plants]
@@ -161,16 +164,17 @@ def write_report(path, spec: TuningSpec, result, rows: list[dict], figure_path=N
 
 
 def before_after_figure(spec: TuningSpec, sets: dict[str, Gains], path, duration: float = 20.0) -> None:
-    """Position error of the given gain sets (start and tuned) on every reference (exact plant),
-    one panel per reference."""
+    """Position error of the given gain sets (start and tuned) on every reference (the spec's
+    exact plant under the controller's model), one panel per reference."""
     from ..plotting import plt, save_figure
 
     fig, axes = plt.subplots(len(REFERENCES), 1, figsize=(8, 3 * len(REFERENCES)), sharex=True, squeeze=False)
     for ax, ref in zip(axes[:, 0], REFERENCES):
         for name, g in sets.items():
             try:
-                res = simulate_closed_loop(spec.controller, ref, g, spec.nominal, spec.friction, spec.compensation,
-                                           spec.observer, duration, spec.dt, backend="compiled", sensors=spec.sensors)
+                res = simulate_closed_loop(spec.controller, ref, g, spec.plant_nominal, spec.friction, spec.compensation,
+                                           spec.observer, duration, spec.dt, controller_params=spec.nominal,
+                                           backend="compiled", sensors=spec.sensors)
                 ax.plot(res.t, res.e * 1e3, label=name, lw=1)
             except SimulationError:  # a diverging set is shown as missing
                 ax.plot([], [], label=f"{name} (diverged)")

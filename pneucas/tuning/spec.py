@@ -8,6 +8,8 @@ Example (``tuning/dabsmc.toml``)::
     observer = "none"
     base_gains = "hand"              # shipped set ("thesis", "hand", ...) or a gain file path:
                                      # start values of tuned gains, values of the others, options
+    plant = "mine.toml"              # optional: the plant's parameter file (see below)
+    controller_model = "model.toml"  # optional: the controller's model (see below)
     references = ["ramp"]
     horizon = 8.0                    # s, simulated per reference and scenario
     settle = 1.0                     # s: samples before this are not costed (the start-up
@@ -15,8 +17,9 @@ Example (``tuning/dabsmc.toml``)::
     dt = 1e-3
     [options]                        # optional: override base_gains' options (pneucas.gains.OPTIONS)
     v_smooth = 1e-3
-    [tune]                           # tuned gains: [lower, upper]; log-parametrized
-    k2 = [10.0, 1000.0]
+    [tune]                           # tuned gains, log-parametrized: [lower, upper] in the gain's
+    k2 = [10.0, 1000.0]              # unit, or bounds relative to the start value g0:
+    eta = {scale = [0.01, 100.0]}    # g0/100 .. 100 g0 (a spec that carries to another cylinder)
     [weights]                        # cost = mean over runs of mean_k(e e_k^2 + u u_k^2 + du du_k^2)
     e = 1.0                          # 1/m^2
     u = 1e-8                         # 1/V^2
@@ -43,10 +46,21 @@ Example (``tuning/dabsmc.toml``)::
     [solver.ipopt]                   # passed to IPOPT as ipopt.<name>
     tol = 1e-6
 
-Plant vs controller model (SPEC §5).  The spec's *nominal* parameters (canonical, or
-``pneucas tune --controller-params C.toml``) are the controller's model: the law, its
-observers and its initial estimates use them in every run.  The scenarios (and the report's
-held-out draws) perturb the *plant* only.
+Plant vs controller model (SPEC §5, §6).  The spec's *nominal* parameters are the controller's
+model: the law, its observers and its initial estimates use them in every run.  The scenarios
+(and the report's held-out cases) are multipliers of the *plant*'s parameters.  Parameter files
+named by the spec are read relative to the spec's folder:
+
+- ``plant = "P.toml"``: the plant the scenarios perturb (its ``flow_model`` included); absent:
+  the plant is the controller's model (the thesis studies);
+- ``controller_model = "C.toml"``: the controller's model; absent: ``controller_params`` of
+  :func:`load_spec` (``pneucas tune --controller-params``), else the plant file, else canonical
+  (as ``pneucas simulate``, whose controller model defaults to ``--params``).  A spec that names
+  ``controller_model`` and a ``controller_params`` that differs from it is refused (the field
+  and both values named): the model is given once, or twice the same.
+
+``TuningSpec.inputs`` lists every file the spec names (base gains, sensors, plant, controller
+model; not the spec itself): the files a command must not overwrite.
 
 Errors are :class:`SpecError` (a ``ValueError``), one line naming the field.
 """
@@ -54,6 +68,7 @@ Errors are :class:`SpecError` (a ``ValueError``), one line naming the field.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
 import os
 import sys
@@ -65,7 +80,7 @@ from .._toml import finite_real, read_toml
 from ..closedloop import OBSERVERS
 from ..controllers import design
 from ..gains import GainError, Gains, load_gains, shipped
-from ..params import Params
+from ..params import ParameterError, Params, load
 from ..plant import FRICTION_MODELS
 from ..references import REFERENCES
 from ..sensors import IDEAL, SensorError, Sensors, from_table, load_sensors, shipped_sensors
@@ -74,7 +89,8 @@ __all__ = ["TuningSpec", "SpecError", "load_spec", "FRICTION_FIELDS"]
 
 FRICTION_FIELDS = ("sigma0", "sigma1", "sigma2", "F_S", "F_C")
 _TOP = {"controller", "compensation", "friction", "observer", "base_gains", "references", "horizon", "settle", "dt",
-        "tune", "weights", "smoothing", "constraints", "scenarios", "solver", "sensors", "options"}
+        "tune", "weights", "smoothing", "constraints", "scenarios", "solver", "sensors", "options", "plant",
+        "controller_model"}
 
 
 class SpecError(ValueError):
@@ -108,15 +124,23 @@ class TuningSpec:
     nominal: Params = field(default_factory=Params.canonical)
     settle: float = 0.0
     polish_step: float = 0.05
+    plant: Params | None = None
+    inputs: tuple = ()
 
     @property
     def first_costed(self) -> int:
         """Index of the first costed sample (``settle / dt``)."""
         return int(round(self.settle / self.dt))
 
+    @property
+    def plant_nominal(self) -> Params:
+        """The plant the scenarios perturb: the spec's ``plant`` file, else the controller's model."""
+        return self.nominal if self.plant is None else self.plant
+
     def plant_params(self, nominal: Params | None = None) -> list[Params]:
-        """The plant parameters of every scenario: multipliers of ``nominal`` (default the spec's)."""
-        nominal = self.nominal if nominal is None else nominal
+        """The plant parameters of every scenario: multipliers of ``nominal`` (default
+        :attr:`plant_nominal`)."""
+        nominal = self.plant_nominal if nominal is None else nominal
         out = []
         for sc in self.scenarios:
             changes = {}
@@ -224,20 +248,82 @@ def _captured_stdout():
 
 
 def load_spec(path: str | Path, controller_params: Params | None = None) -> TuningSpec:
-    """Read and validate a tuning specification file; ``controller_params`` is the nominal
-    model (default canonical)."""
+    """Read and validate a tuning specification file; ``controller_params`` is the controller's
+    model when the spec names no ``controller_model`` (see the module docstring), and must equal
+    it when it does."""
     path = Path(path)
     data = read_toml(path, "tuning spec", SpecError)
     try:
-        return _from_dict(data, path, Params.canonical() if controller_params is None else controller_params)
+        return _from_dict(data, path, controller_params)
     except (SpecError, GainError) as exc:
         raise SpecError(f"{path}: {exc}") from None
 
 
-def _from_dict(data: dict, path: Path, nominal: Params) -> TuningSpec:
+def _params_file(data: dict, key: str, path: Path) -> tuple[Params | None, Path | None]:
+    """The parameter file the spec names under ``key`` (relative to the spec's folder) and its path."""
+    if key not in data:
+        return None, None
+    name = data[key]
+    if not isinstance(name, str) or not name:
+        raise SpecError(f"{key}: must be a parameter file path, got {name!r}")
+    candidate = Path(name) if Path(name).is_absolute() else path.parent / name
+    try:
+        return load(candidate), candidate
+    except ParameterError as exc:
+        raise SpecError(f"{key}: {exc}") from None
+
+
+def _first_difference(a: Params, b: Params) -> str:
+    """``"<section>.<name>: <a> vs <b>"`` for the first field where ``a`` and ``b`` differ."""
+    for f in dataclasses.fields(a):
+        if getattr(a, f.name) != getattr(b, f.name):
+            return f"{f.metadata['section']}.{f.name}: {getattr(a, f.name)!r} vs {getattr(b, f.name)!r}"
+    return ""  # pragma: no cover - only called for a != b
+
+
+def _models(data: dict, path: Path, controller_params: Params | None) -> tuple[Params, Params | None, list[Path]]:
+    """The controller's model, the plant file's parameters (None: the model is the plant) and
+    the parameter files named (module docstring)."""
+    model, model_path = _params_file(data, "controller_model", path)
+    plant, plant_path = _params_file(data, "plant", path)
+    if model is not None and controller_params is not None and model != controller_params:
+        raise SpecError(f"controller_model: {model_path} differs from the controller_params given "
+                        f"(--controller-params) in {_first_difference(model, controller_params)}; give the model once")
+    nominal = next((p for p in (model, controller_params, plant) if p is not None), None)
+    return (Params.canonical() if nominal is None else nominal), plant, [p for p in (plant_path, model_path) if p]
+
+
+def _bounds(name: str, b, start: float) -> tuple[float, float]:
+    """``[tune]`` entry of gain ``name``: ``[lower, upper]`` or ``{scale = [lo, hi]}`` (bounds
+    ``lo * start .. hi * start``), checked to hold ``start``."""
+    if isinstance(b, dict):
+        extra = sorted(set(b) - {"scale"})
+        if extra or "scale" not in b:
+            raise SpecError(f"tune.{name}.{extra[0]}: unknown key (expected scale = [lo, hi])" if extra else
+                            f"tune.{name}: a table must give scale = [lo, hi] (bounds relative to the start value)")
+        s = b["scale"]
+        if not (isinstance(s, list) and len(s) == 2):
+            raise SpecError(f"tune.{name}.scale: must be [lo, hi], got {s!r}")
+        lo, hi = _num(f"tune.{name}.scale[0]", s[0]), _num(f"tune.{name}.scale[1]", s[1])
+        if not lo <= 1 <= hi or not lo < hi:
+            raise SpecError(f"tune.{name}.scale: must satisfy lo <= 1 <= hi, lo < hi (the start value {start!r} "
+                            f"inside), got {s!r}")
+        return lo * start, hi * start
+    if not (isinstance(b, list) and len(b) == 2):
+        raise SpecError(f"tune.{name}: must be [lower, upper] or {{scale = [lo, hi]}}, got {b!r}")
+    lo, hi = _num(f"tune.{name}[0]", b[0]), _num(f"tune.{name}[1]", b[1])
+    if not lo < hi:
+        raise SpecError(f"tune.{name}: lower bound {lo!r} must be below upper bound {hi!r}")
+    if not lo <= start <= hi:
+        raise SpecError(f"tune.{name}: start value {start!r} (from base_gains) lies outside [{lo!r}, {hi!r}]")
+    return lo, hi
+
+
+def _from_dict(data: dict, path: Path, controller_params: Params | None) -> TuningSpec:
     unknown = sorted(set(data) - _TOP)
     if unknown:
         raise SpecError(f"unknown key(s) {', '.join(unknown)}")
+    nominal, plant, inputs = _models(data, path, controller_params)
     for section in ("tune", "weights", "smoothing", "constraints", "solver", "sensors", "options"):
         if section in data and not isinstance(data[section], dict):
             raise SpecError(f"{section}: must be a table ([{section}]), got {data[section]!r}")
@@ -260,6 +346,7 @@ def _from_dict(data: dict, path: Path, nominal: Params) -> TuningSpec:
         gains = load_gains(candidate, controller) if candidate.suffix == ".toml" else shipped(controller, base)
     except GainError as exc:
         raise SpecError(f"base_gains: {exc}") from None
+    inputs += [candidate] if candidate.suffix == ".toml" else []
     if "options" in data:
         try:
             gains = gains.with_options(**data["options"])
@@ -275,15 +362,7 @@ def _from_dict(data: dict, path: Path, nominal: Params) -> TuningSpec:
     for name, b in tune.items():
         if name not in d.gains:
             raise SpecError(f"tune.{name}: unknown gain for {controller} (expected {', '.join(d.gains)})")
-        if not (isinstance(b, list) and len(b) == 2):
-            raise SpecError(f"tune.{name}: must be [lower, upper], got {b!r}")
-        lo, hi = _num(f"tune.{name}[0]", b[0]), _num(f"tune.{name}[1]", b[1])
-        if not lo < hi:
-            raise SpecError(f"tune.{name}: lower bound {lo!r} must be below upper bound {hi!r}")
-        start = gains.values[name]
-        if not lo <= start <= hi:
-            raise SpecError(f"tune.{name}: start value {start!r} (from base_gains) lies outside [{lo!r}, {hi!r}]")
-        bounds[name] = (lo, hi)
+        bounds[name] = _bounds(name, b, gains.values[name])
     weights = {"e": 1.0, "u": 0.0, "du": 0.0}
     for k, v in data.get("weights", {}).items():
         if k not in weights:
@@ -309,7 +388,7 @@ def _from_dict(data: dict, path: Path, nominal: Params) -> TuningSpec:
             _num(f"scenarios[{i}].{k}", v)
     spec_tmp = TuningSpec(controller, gains, bounds, scenarios=tuple(scenarios))
     try:
-        spec_tmp.plant_params(nominal)
+        spec_tmp.plant_params(nominal if plant is None else plant)
     except ValueError as exc:
         raise SpecError(f"scenarios: {exc}") from None
     for section, allowed in (("smoothing", {"delta", "homotopy"}), ("constraints", {"sylvester_margin"})):
@@ -349,13 +428,14 @@ def _from_dict(data: dict, path: Path, nominal: Params) -> TuningSpec:
         controller, gains, bounds, data.get("compensation", "none"), data.get("friction", "lugre"),
         data.get("observer", "none"), tuple(refs), horizon, dt, weights, delta, tuple(homotopy),
         _num("constraints.sylvester_margin", data.get("constraints", {}).get("sylvester_margin", 1e-3)),
-        tuple(scenarios), max_iter, patience, polish, dict(ipopt), str(path), _sensors(data.get("sensors"), path), nominal,
-        settle, polish_step)
+        tuple(scenarios), max_iter, patience, polish, dict(ipopt), str(path), _sensors(data.get("sensors"), path, inputs),
+        nominal, settle, polish_step, plant, tuple(inputs))
 
 
-def _sensors(table, path: Path) -> Sensors:
+def _sensors(table, path: Path, inputs: list) -> Sensors:
     """The spec's ``[sensors]``: ``file = <shipped rig name or path>`` or the keys of
-    :class:`pneucas.sensors.Sensors` inline; ideal feedback when absent."""
+    :class:`pneucas.sensors.Sensors` inline; ideal feedback when absent.  A sensors file's path
+    is appended to ``inputs``."""
     if table is None:
         return IDEAL
     try:
@@ -364,7 +444,10 @@ def _sensors(table, path: Path) -> Sensors:
                 raise SpecError("sensors: give either file = \"<rig name or path>\" alone or the sensor keys inline")
             name = table["file"]
             candidate = Path(name) if Path(name).is_absolute() else path.parent / name
-            return load_sensors(candidate) if name.endswith(".toml") else shipped_sensors(name)
+            if not name.endswith(".toml"):
+                return shipped_sensors(name)
+            inputs.append(candidate)
+            return load_sensors(candidate)
         return from_table(table, "sensors")
     except SensorError as exc:
         raise SpecError(f"sensors: {exc}") from None
