@@ -77,10 +77,11 @@ RAMP_STEPS = ((0.0, 0.1), (4.0, -0.05), (8.0, -0.025), (12.0, -0.0125), (16.0, -
 STROKE_MARGIN = 0.05
 """Default margin of :func:`check_within_stroke`, a fraction of the stroke ``L``.  The end stops
 (:mod:`pneucas.plant.piston`) act from ``+-L/2`` on, so a reference inside ``+-L/2`` is reachable;
-the margin leaves room for the tracking error: 5 % of ``L`` is 25 mm on the thesis's 500 mm stroke
-(both shipped references, extremes 100 and 127 mm, are accepted) and 10 mm on a 200 mm stroke,
-an order of magnitude above the shipped closed loops' largest error on the thesis's plant (about
-1 mm, SMC on the ramp)."""
+the margin is room for the tracking error: 5 % of ``L`` is 25 mm on the thesis's 500 mm stroke
+(both shipped references, extremes 100 and 127 mm, are accepted) and 10 mm on a 200 mm stroke.
+It guards the reference, not the controller: it covers a tuned loop (the shipped DAB-SMC set on
+the thesis ramp errs by 0.64 mm at most over 6 s) but not a poor one (Table 6.3's SMC with model
+compensation errs by 58 mm on the same ramp)."""
 
 THESIS_OMEGA, THESIS_DECAY, THESIS_AMPLITUDE = 0.5, 0.16, 0.2
 """(6.3): ``x_d = 0.2 sin(0.5 t) e^(-0.16 t)``: rad/s, 1/s, m."""
