@@ -7,6 +7,13 @@ stated in the module docstrings (thesis (5.28)-(5.39), (5.46)-(5.54), (5.65)-(5.
 (5.106)-(5.134), (6.7)-(6.8), and the design model (5.14), (5.17), (5.3)).  The NumPy side is
 written from those equations, not from the CasADi code: the nozzle flux is the SPEC §1 formula,
 ``b`` is resolved by ``sign(A_v) = sign(N)``, and ``u = A_v/(w k_v)`` (5.11).
+
+Two piston areas (SPEC §6): the transcription writes the load pressure as the force over the
+rod-side area, ``P_L = (A1 P1 - A2 P2 - P_atm (A1 - A2))/A2``, and the design model as
+``P_L' = (A1 P1' - A2 P2')/A2`` evaluated term by term, ``p = -r v_p (A1^2 P1/V1 + A2^2 P2/V2)/A2``
+and ``b = r R T (A1 psi_1/V1 + A2 psi_2/V2)/A2``: not the ``kappa``/``lam`` form of
+:mod:`pneucas.controllers.base`.  Each law test runs for the canonical (symmetric) model and
+for :data:`P_ROD`, a single-rod cylinder.
 """
 
 from __future__ import annotations
@@ -29,6 +36,9 @@ P = Params.canonical()
 # the controller's nominal model; u_max raised so that the comparison of u is not hidden by the
 # +-5 V limit (the limit is checked separately with the canonical u_max)
 P_WIDE = P.replace(u_max=1e9)
+# a single-rod cylinder (25 mm bore, 10 mm rod) as the controller's model, same u_max
+P_ROD = P_WIDE.replace(A1=4.909e-4, A2=4.123e-4)
+MODELS = {"symmetric": P_WIDE, "single-rod": P_ROD}
 
 # -- independent NumPy transcription of the design model ----------------------------------------
 
@@ -51,13 +61,18 @@ def psi_floor(p):
 
 
 def volumes(x_p, p):
-    return p.V01 + p.A * (p.L / 2 + x_p), p.V02 + p.A * (p.L / 2 - x_p)
+    return p.V01 + p.A1 * (p.L / 2 + x_p), p.V02 + p.A2 * (p.L / 2 - x_p)
+
+
+def load_pressure(P1, P2, p):
+    """Piston force over the rod-side area (SPEC §6), Pa."""
+    return (p.A1 * P1 - p.A2 * P2 - p.P_atm * (p.A1 - p.A2)) / p.A2
 
 
 def p_term(x_p, v_p, P1, P2, p):
-    """(5.14) with the second denominator V2."""
+    """(5.14) with the second denominator V2, two areas: the v_p terms of (A1 P1' - A2 P2')/A2."""
     V1, V2 = volumes(x_p, p)
-    return -p.r * p.A * v_p * (P1 / V1 + P2 / V2)
+    return -p.r * v_p * (p.A1**2 * P1 / V1 + p.A2**2 * P2 / V2) / p.A2
 
 
 def b_branches(x_p, P1, P2, p):
@@ -65,8 +80,8 @@ def b_branches(x_p, P1, P2, p):
     V1, V2 = volumes(x_p, p)
     f = psi_floor(p)
     rRT = p.r * p.R * p.T
-    b_plus = rRT * (max(psi(p.P_s, P1, p), f) / V1 + max(psi(P2, p.P_atm, p), f) / V2)
-    b_minus = rRT * (max(psi(P1, p.P_atm, p), f) / V1 + max(psi(p.P_s, P2, p), f) / V2)
+    b_plus = rRT * (p.A1 * max(psi(p.P_s, P1, p), f) / V1 + p.A2 * max(psi(P2, p.P_atm, p), f) / V2) / p.A2
+    b_minus = rRT * (p.A1 * max(psi(P1, p.P_atm, p), f) / V1 + p.A2 * max(psi(p.P_s, P2, p), f) / V2) / p.A2
     return b_plus, b_minus
 
 
@@ -111,10 +126,10 @@ def model_ff(v, z, a, p, k_sm):
 def smc_N(m, g, p, F, F_rate):
     x_p, v, a_p, P1, P2, xd, xd1, xd2, xd3 = m
     e = x_p - xd
-    a_hat = ((P1 - P2) * p.A - F) / p.M  # (5.29)
+    a_hat = (load_pressure(P1, P2, p) * p.A2 - F) / p.M  # (5.29)
     s = (a_hat - xd2) + 2 * g["lam"] * (v - xd1) + g["lam"] ** 2 * e  # (5.28)
-    eq = p.M / p.A * (xd3 - 2 * g["lam"] * (a_hat - xd2) - g["lam"] ** 2 * (v - xd1)) - p_term(x_p, v, P1, P2, p) \
-        + F_rate(a_hat) / p.A  # (5.32) with x_d'''
+    eq = p.M / p.A2 * (xd3 - 2 * g["lam"] * (a_hat - xd2) - g["lam"] ** 2 * (v - xd1)) - p_term(x_p, v, P1, P2, p) \
+        + F_rate(a_hat) / p.A2  # (5.32) with x_d'''
     return eq - g["eta"] * min(max(s / g["phi"], -1.0), 1.0)  # (5.39)
 
 
@@ -124,9 +139,9 @@ def cascade_N(m, g, p, F, F_rate):
     s = ed + g["lam"] * e  # (5.49)
     sd = edd + g["lam"] * ed
     F_d = p.M * (xd2 - g["lam"] * ed) - g["K_D"] * s + F  # (5.48), x_r'' = x_d'' - lam e'
-    P_tilde = (P1 - P2) - F_d / p.A  # (5.46)-(5.47)
-    P_d_dot = (p.M * (xd3 - g["lam"] * edd) - g["K_D"] * sd + F_rate(a_p)) / p.A
-    return P_d_dot - p.A * s - p_term(x_p, v, P1, P2, p) - g["k_p"] * P_tilde  # (5.54)
+    P_tilde = load_pressure(P1, P2, p) - F_d / p.A2  # (5.46)-(5.47)
+    P_d_dot = (p.M * (xd3 - g["lam"] * edd) - g["K_D"] * sd + F_rate(a_p)) / p.A2
+    return P_d_dot - p.A2 * s - p_term(x_p, v, P1, P2, p) - g["k_p"] * P_tilde  # (5.54)
 
 
 def backstepping_N(m, g, p, F, F_rate):
@@ -135,10 +150,10 @@ def backstepping_N(m, g, p, F, F_rate):
     e1, e1d, e1dd = x_p - xd, v - xd1, a_p - xd2
     e2 = v - (xd1 - k1 * e1)  # (5.68)-(5.69)
     e2d = e1dd + k1 * e1d
-    alpha2 = (F + p.M * (xd2 - k2 * e2 - k1 * e1d - e1)) / p.A  # (5.74)
-    e3 = (P1 - P2) - alpha2  # (5.75)
-    alpha2d = (F_rate(a_p) + p.M * (xd3 - k2 * e2d - k1 * e1dd - e1d)) / p.A
-    return -k3 * e3 - p_term(x_p, v, P1, P2, p) - p.A / p.M * e2 + alpha2d  # (5.80)
+    alpha2 = (F + p.M * (xd2 - k2 * e2 - k1 * e1d - e1)) / p.A2  # (5.74)
+    e3 = load_pressure(P1, P2, p) - alpha2  # (5.75)
+    alpha2d = (F_rate(a_p) + p.M * (xd3 - k2 * e2d - k1 * e1dd - e1d)) / p.A2
+    return -k3 * e3 - p_term(x_p, v, P1, P2, p) - p.A2 / p.M * e2 + alpha2d  # (5.80)
 
 
 def dabsmc_N(m, xi, g, p, adaptive, acceleration, variant, fhat_dot="exact", v_smooth=0.0):
@@ -162,19 +177,20 @@ def dabsmc_N(m, xi, g, p, adaptive, acceleration, variant, fhat_dot="exact", v_s
                  -sgn * e2 * v / (g["gamma12"] * p.M)]  # (5.111)
     else:
         F = 0.0
-    e3 = (P1 - P2) - (p.M * (xd2 - e1 - k1 * e1d - k2 * e2) + F) / p.A  # (5.106), (5.113)
+    P_L = load_pressure(P1, P2, p)
+    e3 = P_L - (p.M * (xd2 - e1 - k1 * e1d - k2 * e2) + F) / p.A2  # (5.106), (5.113)
     s = G1 * e1 + G2 * e2 + e3  # (5.118)
-    lead = G2 + p.M / p.A * (k1 + k2)
-    a = ((P1 - P2) * p.A - F) / p.M + G3 / lead * s if acceleration == "observer" else a_p  # (5.134)
+    lead = G2 + p.M / p.A2 * (k1 + k2)
+    a = (P_L * p.A2 - F) / p.M + G3 / lead * s if acceleration == "observer" else a_p  # (5.134)
     ph = p_term(x_p, v, P1, P2, p)
     if variant == "derived":  # s' = -k3 s - eta sign(s) with s' of (5.119)-(5.120)
         N = (-k3 * s - eta * np.sign(s) - ph - G1 * e1d - G2 * (a - xd2 + k1 * e1d)
-             + p.M / p.A * (xd3 - e1d - k1 * (a - xd2) - k2 * (a - xd2 + k1 * e1d)))
+             + p.M / p.A2 * (xd3 - e1d - k1 * (a - xd2) - k2 * (a - xd2 + k1 * e1d)))
     else:  # (5.131) as printed
-        N = (p.M / p.A * (xd2 + k1 * xd1 - e1d) - lead * a - G1 * e1d - (G2 - k2) * (k1 * e1d - xd2)
+        N = (p.M / p.A2 * (xd2 + k1 * xd1 - e1d) - lead * a - G1 * e1d - (G2 - k2) * (k1 * e1d - xd2)
              - k3 * s - eta * np.sign(s) - ph)
     if adaptive and fhat_dot == "exact":
-        N += fhat_rate(v, a, xi, rates, p, v_smooth) / p.A  # e3' of (5.115) keeps -F_hat'/A
+        N += fhat_rate(v, a, xi, rates, p, v_smooth) / p.A2  # e3' of (5.115) keeps -F_hat'/A2
     return N, rates
 
 
@@ -253,9 +269,11 @@ def evaluate(law, xi, m, gains, controller, p):
 CLASSIC = {"smc": smc_N, "cascade": cascade_N, "backstepping": backstepping_N}
 
 
+@pytest.mark.parametrize("model", MODELS)
 @pytest.mark.parametrize("compensation", ["none", "model"])
 @pytest.mark.parametrize("controller", ["smc", "cascade", "backstepping"])
-def test_classic_law_matches_independent_formula(controller, compensation):
+def test_classic_law_matches_independent_formula(controller, compensation, model):
+    pc = MODELS[model]
     rng = np.random.default_rng(RNG_SEED)
     k_sm = 10000.0
     law = law_of(controller, compensation, {"deadband_inverse": False, "k_sm": k_sm})
@@ -270,9 +288,9 @@ def test_classic_law_matches_independent_formula(controller, compensation):
             xi_dot_ref = np.array([zdot])
         else:
             xi, F, F_rate, xi_dot_ref = np.zeros(0), 0.0, (lambda a: 0.0), np.zeros(0)
-        N = CLASSIC[controller](m, gains, P, F, F_rate)
-        u_ref, _ = command(N, m[0], m[3], m[4], P_WIDE)
-        u, xi_dot = evaluate(law, xi, m, gains, controller, P_WIDE)
+        N = CLASSIC[controller](m, gains, pc, F, F_rate)
+        u_ref, _ = command(N, m[0], m[3], m[4], pc)
+        u, xi_dot = evaluate(law, xi, m, gains, controller, pc)
         assert u == pytest.approx(u_ref, rel=1e-9, abs=1e-12)
         np.testing.assert_allclose(xi_dot, xi_dot_ref, rtol=1e-12, atol=1e-15)
 
@@ -285,7 +303,8 @@ def test_classic_law_matches_independent_formula(controller, compensation):
 @pytest.mark.parametrize("acceleration", ["measured", "observer"])
 @pytest.mark.parametrize("variant", ["derived", "printed"])
 @pytest.mark.parametrize("compensation", ["none", "adaptive"])
-def test_dabsmc_law_matches_independent_formula(compensation, variant, acceleration, fhat_dot, v_smooth):
+@pytest.mark.parametrize("model", MODELS)
+def test_dabsmc_law_matches_independent_formula(model, compensation, variant, acceleration, fhat_dot, v_smooth):
     """``v_smooth`` 0.05 m/s: comparable to the sampled |v_p| <= 0.12 m/s, so a smoothing the law
     ignored, or one that entered F_hat but not F_hat', would fail the 1e-9 comparison."""
     rng = np.random.default_rng(RNG_SEED + 1)
@@ -296,9 +315,10 @@ def test_dabsmc_law_matches_independent_formula(compensation, variant, accelerat
         m = random_measurement(rng)
         gains = random_gains(rng, "dabsmc")
         xi = random_xi(rng, P) if adaptive else np.zeros(0)
-        N, rates = dabsmc_N(m, xi, gains, P, adaptive, acceleration, variant, fhat_dot, v_smooth)
-        u_ref, _ = command(N, m[0], m[3], m[4], P_WIDE)
-        u, xi_dot = evaluate(law, xi, m, gains, "dabsmc", P_WIDE)
+        pc = MODELS[model]
+        N, rates = dabsmc_N(m, xi, gains, pc, adaptive, acceleration, variant, fhat_dot, v_smooth)
+        u_ref, _ = command(N, m[0], m[3], m[4], pc)
+        u, xi_dot = evaluate(law, xi, m, gains, "dabsmc", pc)
         assert u == pytest.approx(u_ref, rel=1e-9, abs=1e-12)
         np.testing.assert_allclose(xi_dot, rates, rtol=1e-10, atol=1e-15)
 
