@@ -17,6 +17,7 @@ from .integrate import horizon, rk4_step
 from .params import Params
 from .plant import OUTPUTS, STATE_UNITS, STATES, build_plant
 from .plant.model import OUTPUT_UNITS
+from .references import check_within_stroke, reference
 from .result import SimResult, SimulationError
 
 __all__ = ["simulate_open_loop", "check_trajectory", "step_count", "MAX_STEPS"]
@@ -149,7 +150,9 @@ def simulate_closed_loop(controller: str, trajectory: str = "ramp", gains=None, 
     Parameters
     ----------
     controller : "smc", "cascade", "backstepping" or "dabsmc".
-    trajectory : "ramp" (6.6, corrected) or "dsine" (6.3).
+    trajectory : "ramp" (6.6, corrected), "dsine" (6.3) or a :class:`pneucas.references.Reference`
+        (:func:`pneucas.references.load_reference`); refused if it leaves ``+-(L/2 - margin)`` of
+        ``params``' stroke (:func:`pneucas.references.check_within_stroke`) or ends before ``duration``.
     gains : :class:`pneucas.gains.Gains` (default: the thesis set of Table 6.3).
     params : plant parameters (default canonical); ``controller_params`` the controller's
         nominal model (default: the same as the plant's).  The controller's estimates start
@@ -177,6 +180,8 @@ def simulate_closed_loop(controller: str, trajectory: str = "ramp", gains=None, 
     params = Params.canonical() if params is None else params
     pc = params if controller_params is None else controller_params
     n = step_count(duration, dt)
+    reference(trajectory).check_horizon(duration)
+    check_within_stroke(trajectory, params)
     alpha = gains.observer.get("alpha", 1.4)
     cl = build_closed_loop(controller, trajectory, friction, compensation, observer, gains.options, alpha, dt,
                            IDEAL if sensors is None else sensors, flow_model=params.flow_model)

@@ -205,3 +205,15 @@ def test_user_references_pass_through_the_closed_loop_cache():
     assert reference(a) is a
     with pytest.raises(TrajectoryError, match=r"^trajectory: unknown reference 'rampp'; expected one of ramp, dsine"):
         reference("rampp")
+
+
+def test_simulate_closed_loop_refuses_a_reference_off_the_stroke_or_too_short():
+    from pneucas.simulate import simulate_closed_loop
+
+    with pytest.raises(TrajectoryError, match=r"^trajectory ramp: x_d reaches 0\.1 m"):
+        simulate_closed_loop("smc", "ramp", params=P.replace(L=0.2), compensation="model", duration=1.0)
+    short = samples_reference(np.linspace(0, 0.5, 11), np.zeros(11), "still")
+    with pytest.raises(TrajectoryError, match=r"^duration: 1\.0 s is longer than the reference still"):
+        simulate_closed_loop("smc", short, compensation="model", duration=1.0)
+    res = simulate_closed_loop("smc", short, compensation="model", duration=0.5)
+    assert res.info["trajectory"] is short and np.all(res.x_d == 0)
