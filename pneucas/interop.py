@@ -27,10 +27,11 @@ __all__ = ["plant_system", "closed_loop_system", "linear_system"]
 
 def plant_system(params: Params | None = None, friction: str = "lugre", name: str = "plant"):
     """The plant as a continuous-time ``control.NonlinearIOSystem`` (states ``x_v..z``, input
-    ``u``, outputs the states then ``F_f, A_v, m1_dot, m2_dot, V1, V2, F_stop, u_lim``)."""
+    ``u``, outputs the states then ``F_f, A_v, m1_dot, m2_dot, V1, V2, F_stop, u_lim``), with
+    the valve flow model of ``params.flow_model``."""
     control = require("control", "control")
     params = Params.canonical() if params is None else params
-    f, h = build_plant(friction).bind(params)
+    f, h = build_plant(friction, params.flow_model).bind(params)
 
     def updfcn(t, x, u, p):
         return np.asarray(f(x, np.atleast_1d(u)[0])).ravel()
@@ -69,7 +70,8 @@ def closed_loop_system(controller: str, trajectory: str = "ramp", gains: Gains |
     params = Params.canonical() if params is None else params
     pc = params if controller_params is None else controller_params
     alpha = gains.observer.get("alpha", 1.4)
-    cl = build_closed_loop(controller, trajectory, friction, compensation, observer, gains.options, alpha, dt, sensors)
+    cl = build_closed_loop(controller, trajectory, friction, compensation, observer, gains.options, alpha, dt, sensors,
+                           params.flow_model)
     w = (params.vector(), pc.vector(), gains.vector())
 
     def updfcn(t, x, u, p):

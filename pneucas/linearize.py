@@ -2,10 +2,12 @@
 
 Operating point (:func:`equilibrium`): piston at ``x_p``, at rest (``v_p = 0``), bristles relaxed
 (``z = 0``), spool closed (``x_v = 0``, valve command inside the deadband, ``u_e = 0``), and
-equal chamber pressures, so the net force ``(P1 - P2) A - F_f`` of (2.22) is zero (same piston
-area both sides).  A closed spool stops both mass flows (2.7), so (2.21) leaves the pressure
-*level* undetermined: every ``P1 = P2 = P`` is an equilibrium.  The level taken is the §6.1
-initial pressure (``P1_0``, 305.9 kPa for the canonical set) unless ``pressure`` says otherwise.
+chamber pressures at which the piston force ``A1 P1 - A2 P2 - P_atm (A1 - A2)`` ((2.22) with two
+areas, SPEC §6) is zero: ``P2 = P1 + kappa (P1 - P_atm)``, ``kappa = (A1 - A2)/A2``
+(:func:`pneucas.params.balancing_pressure`; ``P2 = P1`` for a symmetric cylinder).  A closed
+spool stops both mass flows (2.7), so (2.21) leaves the pressure *level* undetermined: every
+balancing pair is an equilibrium.  The level taken is the cap side's §6.1 initial pressure
+(``P1_0``, 305.9 kPa for the canonical set) unless ``pressure`` says otherwise.
 
 Linearization (:func:`linearize`): ``dx/dt = A dx + B du_e``, ``y = C dx`` with
 
@@ -23,9 +25,10 @@ Linearization (:func:`linearize`): ``dx/dt = A dx + B du_e``, ``y = C dx`` with
   ``A_v`` on each side, and the spool model (2.1) treats ``|x_v| < 1e-200 m`` as at rest, so the
   exact point 0 would give the spool no relaxation); every other column is taken at ``x_v = 0``.
 
-The pneumatic stiffness of the double-acting cylinder is ``K_p = r A^2 (P1/V1 + P2/V2)`` (N/m),
-and without friction the mechanical pair of poles is ``+-j omega_n`` with
-``omega_n^2 = K_p / M`` (:func:`natural_frequency`; derivation in ``docs/linearization.md``).
+The pneumatic stiffness of the double-acting cylinder is ``K_p = r (A1^2 P1/V1 + A2^2 P2/V2)``
+(N/m; ``r A^2 (P1/V1 + P2/V2)`` for one area), and without friction the mechanical pair of
+poles is ``+-j omega_n`` with ``omega_n^2 = K_p / M`` (:func:`natural_frequency`; derivation in
+``docs/linearization.md``).  The plant is built with the file's ``flow_model``.
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .params import Params
+from .params import Params, balancing_pressure
 from .plant import STATES, build_plant
 
 __all__ = ["Linearization", "equilibrium", "linearize", "natural_frequency", "pneumatic_stiffness",
@@ -92,12 +95,13 @@ class Linearization:
 
 
 def equilibrium(params: Params, x_p: float = 0.0, pressure: float | None = None) -> np.ndarray:
-    """Equilibrium state ``[x_v, P1, P2, v_p, x_p, z]`` = ``[0, P, P, 0, x_p, 0]`` (see the module docstring).
+    """Equilibrium state ``[x_v, P1, P2, v_p, x_p, z]`` = ``[0, P, P2(P), 0, x_p, 0]``: ``P`` on the
+    cap side, ``P2(P)`` balancing it (see the module docstring; ``P2 = P`` for ``A1 == A2``).
 
     Raises
     ------
-    ValueError if ``x_p`` is not strictly inside the stroke (the end stops act from +-L/2) or
-    ``pressure`` is not a positive finite number.
+    ValueError if ``x_p`` is not strictly inside the stroke (the end stops act from +-L/2), or
+    ``pressure`` or its balancing rod-side pressure is not a positive finite number.
     """
     x_p = float(x_p)
     if not (np.isfinite(x_p) and abs(x_p) < params.L / 2):
@@ -105,7 +109,11 @@ def equilibrium(params: Params, x_p: float = 0.0, pressure: float | None = None)
     level = params.P1_0 if pressure is None else float(pressure)
     if not (np.isfinite(level) and level > 0):
         raise ValueError(f"pressure: expected a positive pressure in Pa, got {pressure!r}")
-    return np.array([0.0, level, level, 0.0, x_p, 0.0])
+    rod = balancing_pressure(level, params.P_atm, params.A1, params.A2)
+    if not rod > 0:
+        raise ValueError(f"pressure: {level!r} Pa on the cap side needs {rod!r} Pa on the rod side to balance "
+                         "the force; expected a higher pressure")
+    return np.array([0.0, level, rod, 0.0, x_p, 0.0])
 
 
 def linearize(params: Params | None = None, x_p: float = 0.0, *, friction: str = "lugre",
@@ -122,7 +130,7 @@ def linearize(params: Params | None = None, x_p: float = 0.0, *, friction: str =
     if direction not in (1, -1):
         raise ValueError(f"direction: expected +1 or -1, got {direction!r}")
     x_eq = equilibrium(params, x_p, pressure)
-    f = build_plant(friction).f
+    f = build_plant(friction, params.flow_model).f
     x, u = ca.SX.sym("x", 6), ca.SX.sym("u")
     pv = params.vector()
     jac = ca.Function("plant_jacobians", [x, u], [ca.jacobian(f(x, u, pv), x), ca.jacobian(f(x, u, pv), u)])
@@ -140,11 +148,16 @@ def linearize(params: Params | None = None, x_p: float = 0.0, *, friction: str =
 
 
 def pneumatic_stiffness(params: Params, x_p: float = 0.0, pressure: float | None = None) -> float:
-    """``K_p = alpha A^2 (P1/V1 + P2/V2)`` at the equilibrium, N/m (``alpha = r`` in the plant)."""
+    """``K_p = alpha (A1^2 P1/V1 + A2^2 P2/V2)`` at the equilibrium, N/m (``alpha = r`` in the plant).
+
+    The force ``A1 P1 - A2 P2`` changes with ``x_p`` through (2.21): a closed chamber keeps its
+    mass, ``dP_i/P_i = -alpha dV_i/V_i``, with ``dV1 = A1 dx``, ``dV2 = -A2 dx``; so
+    ``dF/dx = -alpha (A1^2 P1/V1 + A2^2 P2/V2)`` (``docs/linearization.md``).
+    """
     x = equilibrium(params, x_p, pressure)
-    V1 = params.V01 + params.A * (params.L / 2 + x[4])  # (2.21)
-    V2 = params.V02 + params.A * (params.L / 2 - x[4])
-    return params.alpha * params.A ** 2 * (x[1] / V1 + x[2] / V2)
+    V1 = params.V01 + params.A1 * (params.L / 2 + x[4])  # (2.18), two areas
+    V2 = params.V02 + params.A2 * (params.L / 2 - x[4])
+    return params.alpha * (params.A1 ** 2 * x[1] / V1 + params.A2 ** 2 * x[2] / V2)
 
 
 def natural_frequency(params: Params, x_p: float = 0.0, pressure: float | None = None) -> float:

@@ -26,7 +26,8 @@ import numpy as np
 
 from ._toml import finite_real, read_toml
 
-__all__ = ["Params", "ParameterError", "load", "save", "symbolic", "CANONICAL_PATH", "FLOW_MODELS"]
+__all__ = ["Params", "ParameterError", "load", "save", "symbolic", "initial_pressures", "balancing_pressure",
+           "CANONICAL_PATH", "FLOW_MODELS", "DERIVED", "STOP_DAMPING_RATIO"]
 
 CANONICAL_PATH = Path(__file__).with_name("data") / "canonical.toml"
 
@@ -246,6 +247,13 @@ def _expand_area(values: dict) -> dict:
     return values | {"A1": area, "A2": area}
 
 
+def balancing_pressure(P1, P_atm, A1, A2):
+    """The rod-side pressure ``P2 = P1 + kappa (P1 - P_atm)``, ``kappa = (A1 - A2)/A2``, at which
+    the piston force ``A1 P1 - A2 P2 - P_atm (A1 - A2)`` vanishes, Pa (exactly ``P1`` when
+    ``A1 == A2``)."""
+    return P1 + (A1 - A2) / A2 * (P1 - P_atm)
+
+
 def initial_pressures(P_s, P_atm, A1, A2, P1_0=None, P2_0=None, middle=None) -> tuple[float, float]:
     """Initial chamber pressures ``(P1_0, P2_0)`` (Pa) with the piston at rest in force balance.
 
@@ -260,10 +268,8 @@ def initial_pressures(P_s, P_atm, A1, A2, P1_0=None, P2_0=None, middle=None) -> 
       :class:`ParameterError` naming the missing field.
     - Both given: returned unchanged.
     """
-    kappa = (A1 - A2) / A2
-
     def rod(P1):
-        return P1 + kappa * (P1 - P_atm)
+        return balancing_pressure(P1, P_atm, A1, A2)
 
     def cap(P2):
         return P_atm + (P2 - P_atm) * (A2 / A1)

@@ -5,9 +5,10 @@
   the orifice flow switches between supply and exhaust), including the input as the command
   beyond the deadband: a step of u from u_db to u_db + h moves the spool rate by B h.
 * Without friction the mechanical poles are +-j omega_n with the closed form of a
-  double-acting cylinder, omega_n^2 = (r A^2 / M)(P1/V1 + P2/V2); with LuGre the presliding
-  stiffness sigma0 adds to the pneumatic one.
-* The equilibrium is one: f(x_eq, 0) = 0.
+  double-acting cylinder, omega_n^2 = (r/M)(A1^2 P1/V1 + A2^2 P2/V2) (single-rod cylinders
+  too, with the rod side balancing the force); with LuGre the presliding stiffness sigma0 adds
+  to the pneumatic one.
+* The equilibrium is one: f(x_eq, 0) = 0; the file's flow_model is the one linearized.
 * ``LIN.json`` holds what SPEC §5 lists; bad input exits 2 with one line and no file.
 * python-control: the closed loop as a discrete-time NonlinearIOSystem reproduces
   ``pneucas simulate``; the plant's updfcn is f; the StateSpace carries the linearization.
@@ -20,17 +21,23 @@ import json
 import numpy as np
 import pytest
 
+from pathlib import Path
+
 from pneucas import Params
+from pneucas.params import load
 from pneucas.linearize import equilibrium, linearize, natural_frequency, pneumatic_stiffness
 from pneucas.plant import STATES, build_plant
 from pneucas.simulate import simulate_closed_loop
 
 
+SMALL = load(Path(__file__).with_name("data") / "small_cylinder.toml")  # A1 != A2, own P_s
+MODELS = {"canonical": Params.canonical(), "small": SMALL}
+
 _SCALE = np.array([1e-3, 1e5, 1e5, 0.1, 0.1, 1e-5])  # typical x_v, P1, P2, v_p, x_p, z (m, Pa, Pa, m/s, m, m)
 
 
 def _finite_difference(params, x_p, friction, direction):
-    f = build_plant(friction).f
+    f = build_plant(friction, params.flow_model).f
     p = params.vector()
     x0 = equilibrium(params, x_p)
     scale = 1e-4 * _SCALE  # step per state
@@ -52,8 +59,10 @@ def _finite_difference(params, x_p, friction, direction):
 @pytest.mark.parametrize("friction", ["lugre", "none"])
 @pytest.mark.parametrize("direction", [1, -1])
 @pytest.mark.parametrize("x_p", [-0.2, 0.0, 0.15])
-def test_linearization_matches_finite_differences(friction, direction, x_p):
-    params = Params.canonical()
+@pytest.mark.parametrize("model", ["canonical", "iso6358", "small"])
+def test_linearization_matches_finite_differences(friction, direction, x_p, model):
+    params = Params.canonical().replace(flow_model="iso6358") if model == "iso6358" else MODELS[model]
+    x_p = x_p * params.L / 0.5  # the same place in the stroke
     lin = linearize(params, x_p, friction=friction, direction=direction)
     A_fd, B_fd = _finite_difference(params, x_p, friction, direction)
     # in state units scaled to typical sizes (m, Pa, m/s), relative to the largest entry
@@ -68,17 +77,39 @@ def test_equilibrium_is_an_equilibrium():
     x = equilibrium(params, 0.1)
     np.testing.assert_array_equal(np.asarray(build_plant("lugre").f(x, 0.3, params.vector())).ravel(), 0.0)
     assert x[1] == x[2] == params.P1_0  # the §6.1 level, balanced (zero net force)
+    # single-rod: the rod side balances the cap side's level, A1 P1 - A2 P2 = P_atm (A1 - A2)
+    x = equilibrium(SMALL, 0.05)
+    assert x[1] == SMALL.P1_0 and x[2] == pytest.approx(101325.0 + 4.909 / 4.123 * (x[1] - 101325.0), rel=1e-14)
+    xdot = np.asarray(build_plant("lugre").f(x, 0.3, SMALL.vector())).ravel()
+    assert xdot[[0, 1, 2, 4, 5]].tolist() == [0.0] * 5 and abs(xdot[3]) < 1e-9  # m/s^2: rounding of the force
 
 
+def test_linearize_follows_flow_model():
+    """An ISO 6358 file is linearized with its own valve: the spool column of chamber 1's rate is
+    alpha R T/V1 dm1'/dx_v with the ISO flow from P_s, C rho0 P_s sqrt(T0/T) [1 - ((P1/P_s - b)/(1 - b))^2]^m
+    per x_v_max of opening (subsonic here: P1/P_s = 0.6 > b)."""
+    q = Params.canonical().replace(flow_model="iso6358", C=2e-8)
+    V1 = q.V01 + q.A1 * q.L / 2
+    ratio = (q.P1_0 / q.P_s - q.b) / (1 - q.b)
+    dm1 = 2e-8 * 1.185 * q.P_s * np.sqrt(293.15 / q.T) * (1 - ratio**2) ** q.m / q.x_v_max
+    assert linearize(q).A[1, 0] == pytest.approx(q.alpha * q.R * q.T / V1 * dm1, rel=1e-12)
+    assert linearize(q).A[1, 0] != linearize(Params.canonical()).A[1, 0]
+
+
+@pytest.mark.parametrize("model", ["canonical", "small"])
 @pytest.mark.parametrize("x_p", [-0.2, 0.0, 0.1, 0.24])
-def test_poles_without_friction_are_the_closed_form_natural_frequency(x_p):
-    params = Params.canonical()
+def test_poles_without_friction_are_the_closed_form_natural_frequency(x_p, model):
+    params = MODELS[model]
+    x_p = x_p * params.L / 0.5
     poles = linearize(params, x_p, friction="none").poles
     osc = poles[np.abs(poles.imag) > 0]
-    # omega_n^2 = (r A^2/M)(P1/V1 + P2/V2), by hand from (2.21)-(2.22) linearized at v = 0
-    V1 = params.V01 + params.A * (params.L / 2 + x_p)
-    V2 = params.V02 + params.A * (params.L / 2 - x_p)
-    w2 = params.r * params.A ** 2 / params.M * (params.P1_0 / V1 + params.P1_0 / V2)
+    # omega_n^2 = (r/M)(A1^2 P1/V1 + A2^2 P2/V2), by hand from (2.21)-(2.22) linearized at v = 0,
+    # P2 = P_atm + (A1/A2)(P1 - P_atm) balancing the force
+    V1 = params.V01 + params.A1 * (params.L / 2 + x_p)
+    V2 = params.V02 + params.A2 * (params.L / 2 - x_p)
+    P1 = params.P1_0
+    P2 = params.P_atm + params.A1 / params.A2 * (P1 - params.P_atm)
+    w2 = params.r / params.M * (params.A1 ** 2 * P1 / V1 + params.A2 ** 2 * P2 / V2)
     assert osc.size == 2
     np.testing.assert_allclose(np.abs(osc.imag), np.sqrt(w2), rtol=1e-9)
     np.testing.assert_allclose(osc.real, 0.0, atol=1e-9 * np.sqrt(w2))
