@@ -375,6 +375,53 @@ def test_nozzle_is_evaluated_once_per_chamber_and_stage():
     assert ops["OP_SQRT"] == 8
 
 
+
+QUIET_DRIVER = r"""
+#include <fenv.h>
+#include <math.h>
+#include <stdio.h>
+#include "mm.h"
+int main(void) {
+  static const double v[][2] = {{1.0, NAN}, {NAN, 1.0}, {NAN, NAN}, {2.0, 1.0}, {-0.0, 0.0}};
+  casadi_real w[8], r[2];
+  casadi_int iw[8];
+  int i, invalid = 0;
+  for (i = 0; i < 5; ++i) {
+    const casadi_real *arg[2] = {v[i], v[i] + 1};
+    casadi_real *res[2] = {r, r + 1};
+    feclearexcept(FE_ALL_EXCEPT);
+    if (mm(arg, res, iw, w, 0)) return 1;
+    invalid += fetestexcept(FE_INVALID) != 0;
+    printf("%.17g %.17g\n", r[0], r[1]);
+  }
+  printf("invalid=%d\n", invalid);
+  return 0;
+}
+"""
+
+
+@needs_cc
+def test_inlined_fmax_fmin_compare_quietly(tmp_path):
+    """The inlined fmax/fmin use C99's quiet comparisons (isgreaterequal, islessequal, isnan):
+    a NaN argument raises no FE_INVALID, which is what lets gcc merge the two tests of each call
+    under its default -ftrapping-math (the values, NaN rules and ties are tests/test_power.py's).
+    Built with -O0 so that the flag test sees every comparison as written."""
+    from pneucas.codegen.csource import casadi_sources
+
+    x, y = ca.SX.sym("x"), ca.SX.sym("y")
+    c_text, h_text = casadi_sources([ca.Function("mm", [x, y], [ca.fmax(x, y), ca.fmin(x, y)])], "mm")
+    (tmp_path / "mm.c").write_text(c_text)
+    (tmp_path / "mm.h").write_text(h_text)
+    (tmp_path / "driver.c").write_text(QUIET_DRIVER)
+    exe = tmp_path / "driver"
+    subprocess.run([*toolchain.find_compiler().command, "-O0", "-std=c99", "-o", str(exe), str(tmp_path / "driver.c"),
+                    str(tmp_path / "mm.c"), "-lm"], check=True, capture_output=True)
+    lines = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.split("\n")
+    # fmax, fmin of (1, NaN), (NaN, 1), (NaN, NaN), (2, 1), (-0., 0.): NaN ignored, ties give the first
+    assert lines[:5] == ["1 1", "1 1", "nan nan", "2 1", "-0 -0"]
+    assert lines[5] == "invalid=0"
+
+
 def test_reproduce_takes_a_backend_through_the_environment(monkeypatch):
     from pneucas.cli import _parser
 

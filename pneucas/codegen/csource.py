@@ -55,9 +55,14 @@ def _initializer(values) -> str:
 # included (a NaN argument is ignored); for x == y they return x, as CasADi's VM does, so even
 # the sign of a zero result matches the VM.  (C99 leaves that sign unspecified; glibc 2.36's
 # x86-64 fmax/fmin return y, so fmax(0., -0.) is -0. there: tests/test_power.py.)
+# The comparisons are C99's quiet macros (<math.h> 7.12.14): `x >= y` is a *signaling*
+# comparison (FE_INVALID on a NaN operand), which gcc must keep apart from the quiet `y != y`
+# under its default -ftrapping-math (two compares and a branch per call); isgreaterequal and
+# isnan compare the same values without touching the exception flags, and gcc merges them:
+# the plant RK4 step takes 6-8 % less time (bench/README.md), bit for bit the same results.
 _INLINE = {
-    "casadi_real casadi_fmax(casadi_real x, casadi_real y) {": "  return (x >= y || y != y) ? x : y;\n",
-    "casadi_real casadi_fmin(casadi_real x, casadi_real y) {": "  return (x <= y || y != y) ? x : y;\n",
+    "casadi_real casadi_fmax(casadi_real x, casadi_real y) {": "  return (isgreaterequal(x, y) || isnan(y)) ? x : y;\n",
+    "casadi_real casadi_fmin(casadi_real x, casadi_real y) {": "  return (islessequal(x, y) || isnan(y)) ? x : y;\n",
 }
 _C99_CALL = {"casadi_real casadi_fmax(casadi_real x, casadi_real y) {": "  return fmax(x, y);\n",
              "casadi_real casadi_fmin(casadi_real x, casadi_real y) {": "  return fmin(x, y);\n"}
