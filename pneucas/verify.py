@@ -19,15 +19,15 @@ from fractions import Fraction
 import casadi as ca
 import numpy as np
 
-from .controllers.base import Measurement, pneumatic_terms, residual_deadband
+from .controllers.base import Measurement, area_ratios, load_pressure, pneumatic_terms, residual_deadband
 from .gains import _DIVISORS, Gains, shipped
 from .lyapunov.check import ALL_STATES, Claim, Setting, Verdict, decide
 from .lyapunov.claims import (backstepping_claims, cascade_claims, dabsmc_claims, dabsmc_errors, dabsmc_residual,
                               observer_claims_5134, sign_terms, smc_claims, smc_surface)
 from .lyapunov.design_model import floor_verdict
-from .lyapunov.envelope import describe, envelope
+from .lyapunov.envelope import derivation, describe, envelope
 from .lyapunov.exact import Exact, is_identity
-from .lyapunov.field import build_field
+from .lyapunov.field import build_field, design_pressure_rates, load_rate
 from .lyapunov.interval import evaluate
 from .lyapunov.laws import compare_terms, solve_affine
 from .lyapunov.observer import OBSERVER_NAMES, monotone_verdict, observer_claims
@@ -51,12 +51,15 @@ def _setting(f, gains, params, env, samples, starts, seed):
 
 
 def verify(controller: str, gains: Gains | None = None, box: dict | None = None, samples: int = 4000,
-           starts: int = 8, seed: int = 0) -> dict:
+           starts: int = 8, seed: int = 0, params: Params | None = None) -> dict:
     """The verification report of ``controller`` at ``gains`` (default: the thesis set).
 
-    ``box``: coordinates replacing the envelope's (:mod:`pneucas.lyapunov.envelope`).
+    ``params``: the plant (default: the canonical file); the envelope is derived from it
+    (:mod:`pneucas.lyapunov.envelope`).  ``box``: coordinates replacing the envelope's (inside
+    the file's physical limits, else :class:`~pneucas.lyapunov.envelope.BoxError`).
     Returns a JSON-ready dict (strict JSON: non-finite numbers are replaced by None and listed
-    under ``non_finite``) with ``controller``, ``gains``, ``configuration``, ``envelope``, ``notes``,
+    under ``non_finite``) with ``controller``, ``gains``, ``configuration``, ``envelope``,
+    ``envelope_bounds`` (how the velocity and estimate bounds follow from the file), ``notes``,
     ``claims`` (``id, holds, verdict, method, domain, assumption, detail`` + evidence),
     ``laws`` and, for DAB-SMC, ``Q``, ``sylvester_minors``, ``positive_definite``.
     """
@@ -65,19 +68,23 @@ def verify(controller: str, gains: Gains | None = None, box: dict | None = None,
     if not any(v for k, v in gains.values.items() if k not in _DIVISORS.get(controller, ())):
         raise VerifyError("gains: every gain (other than the divisors) is zero: the checked terms vanish and each "
                           "claim would hold vacuously")
-    params = Params.canonical()
+    params = Params.canonical() if params is None else params
+    if params.flow_model != "nozzle":
+        raise VerifyError(f"valve.flow_model: verify decides the claims on the nozzle valve the laws' (5.17) assumes; "
+                          f"{params.flow_model!r} is not supported")
     env = envelope(params, box)
     comp = COMPENSATION[controller]
     config = dict(gains.options)
-    f = build_field(controller, comp, tuple(sorted(gains.options.items())))
+    f = build_field(controller, comp, tuple(sorted(gains.options.items())), symmetric=params.A1 == params.A2)
     st = _setting(f, gains, params, env, samples, starts, seed)
     report = {"controller": controller, "gains": {"label": gains.label, **gains.values}, "compensation": comp,
-              "configuration": config, "envelope": describe(env, st.names), "notes": _notes(config, params)}
+              "configuration": config, "envelope": describe(env, st.names),
+              "envelope_bounds": derivation(params, env), "notes": _notes(config, params)}
     if controller == "dabsmc":
         verdicts, extra = _dabsmc(f, gains, params, env, st, config)
         report |= extra
     else:
-        verdicts = _classic(controller, f, gains, st)
+        verdicts = _classic(controller, f, gains, params, st)
     verdicts += _design_model(f, st, params, env)
     report["claims"] = [v.as_dict() for v in verdicts]
     report["laws"] = _law_comparisons(controller, f, st, config)
@@ -91,9 +98,9 @@ _FORMS = {"backstepping": ("(5.80)", ("k1", "k2", "k3"), "-k1 e1^2 - k2 e2^2 - k
           "cascade": ("(5.55)", ("K_D", "k_p"), "-K_D s^2 - k_p P~^2", "V = M s^2/2 + P~^2/2")}
 
 
-def _classic(controller, f, gains, st):
+def _classic(controller, f, gains, params, st):
     if controller == "smc":
-        claims = smc_claims(f, _enclosure_bound(smc_surface(f), st))
+        claims = smc_claims(f, _enclosure_bound(smc_surface(f), st), params.A2 / params.M)
         verdicts = [decide(c, st) for c in claims]
         by_id = {v.id: v for v in verdicts}
         form = by_id["(5.24)-reaching"]
@@ -154,9 +161,10 @@ def _dabsmc(f, gains, params, env, st, config):
     y = f.sym
     fhat = config["fhat_dot"]
     thesis = tuple(sorted({**gains.options, "fhat_dot": "neglected"}.items()))  # (5.116), as printed
-    Q_pr = Q_printed(y.k1, y.k2, y.k3, y.Gamma1, y.Gamma2, y.A, y.M)
-    Q_sym = Q_derived(y.k1, y.k2, y.k3, y.Gamma1, y.Gamma2, y.A, y.M)
-    f_printed = build_field("dabsmc", "adaptive", thesis, variant="printed")
+    Q_pr = Q_printed(y.k1, y.k2, y.k3, y.Gamma1, y.Gamma2, y.A2, y.M)
+    Q_sym = Q_derived(y.k1, y.k2, y.k3, y.Gamma1, y.Gamma2, y.A2, y.M)
+    symmetric = params.A1 == params.A2
+    f_printed = build_field("dabsmc", "adaptive", thesis, variant="printed", symmetric=symmetric)
     st_printed = _setting(f_printed, gains, params, env, st.samples, st.starts, st.seed)
     printed = dabsmc_claims(f_printed, Q_printed(*_args(f_printed)))
     verdicts = [decide(c, st_printed) for c in printed[:3]]  # the thesis's claims with the thesis's laws
@@ -186,7 +194,8 @@ def _dabsmc(f, gains, params, env, st, config):
     verdicts += _stability("dabsmc: V3' <= 0", "V3' = -e^T Q e - eta|s| - sigma terms", by_id["(5.128)*"],
                            [by_id["(5.130)"], by_id["(5.124)-eta"], signs], ours[3].derived, st)
     # the acceleration observer (5.134), on the loop that runs it
-    f_obs = build_field("dabsmc", "adaptive", tuple(sorted({**gains.options, "acceleration": "observer"}.items())))
+    f_obs = build_field("dabsmc", "adaptive", tuple(sorted({**gains.options, "acceleration": "observer"}.items())),
+                        symmetric=symmetric)
     st_obs = _setting(f_obs, gains, params, env, st.samples, st.starts, st.seed)
     verdicts += [decide(c, st_obs) for c in observer_claims_5134(f_obs, fhat)]
     verdicts += _pressure_observer(params, env, st)
@@ -195,7 +204,7 @@ def _dabsmc(f, gains, params, env, st, config):
 
 def _args(f):
     y = f.sym
-    return y.k1, y.k2, y.k3, y.Gamma1, y.Gamma2, y.A, y.M
+    return y.k1, y.k2, y.k3, y.Gamma1, y.Gamma2, y.A2, y.M
 
 
 def _notes(config, params) -> list[str]:
@@ -225,7 +234,7 @@ def _assumption(config):
 def _q_claims(gains, params):
     """(5.129), (5.130) and the minors' cross-check, in exact rationals from the float gains."""
     gv = gains.values
-    vals = [gv["k1"], gv["k2"], gv["k3"], gv["Gamma1"], gv["Gamma2"], params.A, params.M]
+    vals = [gv["k1"], gv["k2"], gv["k3"], gv["Gamma1"], gv["Gamma2"], params.A2, params.M]  # the laws' area is A2
     sym = [ca.SX.sym(n) for n in ("k1", "k2", "k3", "Gamma1", "Gamma2", "A", "M")]
     Qd_sx, Qp_sx = Q_derived(*sym), Q_printed(*sym)
     fun = ca.Function("q", [ca.vertcat(*sym)], [ca.densify(ca.vec(Qd_sx)), ca.densify(ca.vec(Qp_sx)),
@@ -287,8 +296,8 @@ def _pressure_observer(params, env, st):
 
 
 def _design_model(f, st, params, env):
-    """(5.18): the plant's P_Delta' equals p + b_hat A_v on the envelope; (5.17)-floor: where."""
-    plant = f.S_dot_plant[0] - f.S_dot_plant[1]
+    """(5.18): the plant's P_L' equals p + b_hat A_v on the envelope; (5.17)-floor: where."""
+    plant = load_rate(f.S_dot_plant[0], f.S_dot_plant[1], f.sym)
     claim = Claim("(5.18)", "P_Delta' = p + b A_v with b_hat = b (the law's b equals the plant's)", plant,
                   f.signals["p"] + f.signals["N"],
                   correction="b_hat != b where the law's psi floor is active (see (5.17)-floor)")
@@ -298,9 +307,17 @@ def _design_model(f, st, params, env):
 # -- laws from their targets ------------------------------------------------------------------
 
 def _with_control(f, expr, c):
-    """``d expr/dt`` with ``P_Delta' = p + c`` imposed (``expr`` depends on P1 - P2 only)."""
-    S_dot = ca.vertcat(f.signals["p"] + c, 0, f.S_dot[2:])
+    """``d expr/dt`` with ``P_L' = p + c`` imposed (``expr`` reads the pressures through the load
+    pressure ``P_L`` only, P1 - P2 for ``A1 == A2``)."""
+    S_dot = ca.vertcat(*design_pressure_rates(f.signals["p"] + c, f.sym), f.S_dot[2:])
     return ca.jtimes(expr, f.S, S_dot)
+
+
+def _cap_pressure(P_L, y):
+    """The ``P1`` at which the load pressure is ``P_L`` (``P2`` given): ``(P_L + P2 + kappa P_atm)/lam``
+    (``P2 + P_L`` for ``A1 == A2``), so that a virtual control ``P_L = alpha`` is imposed by substitution."""
+    r = area_ratios(y)
+    return (P_L + y.P2 + r.kappa * y.P_atm) / r.lam
 
 
 def _law_comparisons(controller, f, st, config):
@@ -320,32 +337,32 @@ def _law_comparisons(controller, f, st, config):
         e2 = e1_d + y.k1 * e1
         alpha = ca.SX.sym("alpha")
         V2 = e1**2 / 2 + e2**2 / 2
-        V2_dot = ca.substitute(f.dt(V2), y.P1, y.P2 + alpha)
+        V2_dot = ca.substitute(f.dt(V2), y.P1, _cap_pressure(alpha, y))
         target2 = -y.k1 * e1**2 - y.k2 * e2**2 + e2 * (F_hat - F) / y.M
         alpha_star = solve_affine(V2_dot, alpha, target2)
-        printed_574 = (F_hat + y.M * (y.xd2 - y.k2 * e2 - y.k1 * e1_d - e1)) / y.A
+        printed_574 = (F_hat + y.M * (y.xd2 - y.k2 * e2 - y.k1 * e1_d - e1)) / y.A2
         out.append(("(5.74)", "alpha2", alpha_star, printed_574))
-        e3 = (y.P1 - y.P2) - printed_574
+        e3 = load_pressure(y, y) - printed_574
         V3 = V2 + e3**2 / 2
         target3 = -y.k1 * e1**2 - y.k2 * e2**2 - y.k3 * e3**2 + e2 * (F_hat - F) / y.M
         c_star = solve_affine(_with_control(f, V3, c), c, target3)
         e1_dd, e2_d = a - y.xd2, a - y.xd2 + y.k1 * e1_d
-        printed_580 = (-y.k3 * e3 - p_hat - y.A / y.M * e2 + y.M / y.A * (-y.k2 * e2_d + y.xd2 - y.k1 * e1_dd - e1_d)
-                       + f.dt(F_hat) / y.A)  # as printed: x_d'' where the derivation has x_d'''
+        printed_580 = (-y.k3 * e3 - p_hat - y.A2 / y.M * e2 + y.M / y.A2 * (-y.k2 * e2_d + y.xd2 - y.k1 * e1_dd - e1_d)
+                       + f.dt(F_hat) / y.A2)  # as printed: x_d'' where the derivation has x_d'''
         out.append(("(5.80)", "b A_v", c_star, printed_580))
         out.append(("(5.80)-pneucas", "b A_v", c_star, f.signals["N"]))
     if controller == "dabsmc":
         e1, e2, e3, s, V2, V3, sig = dabsmc_errors(f)
         alpha = ca.SX.sym("alpha")
-        V2_dot = ca.substitute(f.dt(V2), y.P1, y.P2 + alpha)
+        V2_dot = ca.substitute(f.dt(V2), y.P1, _cap_pressure(alpha, y))
         alpha_star = solve_affine(V2_dot, alpha, -y.k1 * e1**2 - y.k2 * e2**2 + sig)
-        printed_5106 = (y.M * (y.xd2 - e1 - y.k1 * e1_d - y.k2 * e2) + F_hat) / y.A
+        printed_5106 = (y.M * (y.xd2 - e1 - y.k1 * e1_d - y.k2 * e2) + F_hat) / y.A2
         out.append(("(5.106)", "alpha2", alpha_star, printed_5106))
-        quad = -y.k1 * e1**2 - y.k2 * e2**2 + y.A / y.M * e2 * e3
+        quad = -y.k1 * e1**2 - y.k2 * e2**2 + y.A2 / y.M * e2 * e3
         V3c = _with_control(f, V3, c)
-        thesis = quad - y.k3 * s**2 - y.eta * ca.sign(s) * s + sig - s * f.dt(F_hat) / y.A  # (5.124) under (5.116)
-        lead = y.Gamma2 + y.M / y.A * (y.k1 + y.k2)
-        printed_5131 = (y.M / y.A * (y.xd2 + y.k1 * y.xd1 - e1_d) - lead * a - y.Gamma1 * e1_d
+        thesis = quad - y.k3 * s**2 - y.eta * ca.sign(s) * s + sig - s * f.dt(F_hat) / y.A2  # (5.124) under (5.116)
+        lead = y.Gamma2 + y.M / y.A2 * (y.k1 + y.k2)
+        printed_5131 = (y.M / y.A2 * (y.xd2 + y.k1 * y.xd1 - e1_d) - lead * a - y.Gamma1 * e1_d
                         - (y.Gamma2 - y.k2) * (y.k1 * e1_d - y.xd2) - y.k3 * s - y.eta * ca.sign(s) - p_hat)
         out.append(("(5.127)/(5.131)", "b A_v", solve_affine(V3c, c, thesis), printed_5131))
         ours = quad - y.k3 * s**2 - y.eta * ca.sign(s) * s + sig + s * dabsmc_residual(f, config["fhat_dot"])
@@ -400,6 +417,9 @@ def summary(report: dict) -> str:
     """The report as a table, one line per claim and law (what ``pneucas verify`` prints)."""
     lines = [f"pneucas verify {report['controller']} ({report['gains']['label']}), compensation "
              f"{report['compensation']}, " + ", ".join(f"{k} {v}" for k, v in report["configuration"].items())]
+    v = report["envelope_bounds"]["v_p"]
+    lines.append(f"  envelope: |v_p| <= {v['used'][1]:.6g} m/s ({v['source']}); v_valve = {v['value']:.6g} m/s from "
+                 f"{v['formula']}")
     lines += [f"  note: {n}" for n in report["notes"]]
     for c in report["claims"]:
         lines.append(f"  {c['id']:<42} {c['verdict']:<23} {c['method']:<14} {_domain_text(c['domain'], report['envelope'])}")

@@ -9,6 +9,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from pneucas.controllers.base import load_pressure
 from pneucas.gains import shipped
 from pneucas.lyapunov.bnb import prove_le
 from pneucas.lyapunov.check import Claim, Setting, decide
@@ -133,10 +134,10 @@ def test_assumption_is_the_exact_neglected_term_however_large(bs):
     F, F_hat = f.signals["F_f"], f.signals["F_f_hat"]
     e1 = y_.x_p - y_.x_d
     e2 = y_.v_p - y_.xd1 + y_.k1 * e1
-    alpha2 = (F_hat + y_.M * (y_.xd2 - y_.k2 * e2 - y_.k1 * (y_.v_p - y_.xd1) - e1)) / y_.A
-    e3 = (y_.P1 - y_.P2) - alpha2
+    alpha2 = (F_hat + y_.M * (y_.xd2 - y_.k2 * e2 - y_.k1 * (y_.v_p - y_.xd1) - e1)) / y_.A2
+    e3 = load_pressure(y_, y_) - alpha2
     V2 = e1**2 / 2 + e2**2 / 2
-    target = -y_.k1 * e1**2 - y_.k2 * e2**2 + y_.A / y_.M * e3 * e2
+    target = -y_.k1 * e1**2 - y_.k2 * e2**2 + y_.A2 / y_.M * e3 * e2
     neglected = e2 * (F_hat - F) / y_.M
     ok = decide(Claim("a", "", f.dt(V2), target, neglected, "F_hat = F"), st)
     assert ok.verdict == "holds under assumption" and ok.method == "identity"
@@ -153,9 +154,9 @@ def test_doubled_Q_cross_term_is_refuted_despite_a_large_neglected_term():
     y_ = f.sym
     e1, e2, e3, s, V2, V3, sig = dabsmc_errors(f)
     e = ca.vertcat(e1, e2, e3)
-    neglected = -s * f.dt(f.signals["F_f_hat"]) / y_.A
+    neglected = -s * f.dt(f.signals["F_f_hat"]) / y_.A2
     for Q, holds in ((Q_derived, True), (Q_printed, False)):
-        Qs = Q(y_.k1, y_.k2, y_.k3, y_.Gamma1, y_.Gamma2, y_.A, y_.M)
+        Qs = Q(y_.k1, y_.k2, y_.k3, y_.Gamma1, y_.Gamma2, y_.A2, y_.M)
         v = decide(Claim("Q", "", f.dt(V3), -ca.mtimes([e.T, Qs, e]) - y_.eta * ca.fabs(s) + sig, neglected, "5.116"), st)
         assert v.holds == holds, v
 

@@ -86,8 +86,8 @@ def _friction_without_bristle_rate():
 def _p_term_P2_sign(module):
     def terms(m, p):
         pt, bp, bm = pneumatic_terms(m, p)
-        _, V2 = chamber.volumes(m.x_p, p.V01, p.V02, p.A, p.L)
-        return pt + 2 * p.r * p.A * m.v_p * m.P2 / V2, bp, bm
+        _, V2 = chamber.volumes(m.x_p, p.V01, p.V02, p.A1, p.A2, p.L)
+        return pt + 2 * p.r * p.A2 * m.v_p * m.P2 / V2, bp, bm
 
     return module, "pneumatic_terms", terms
 
@@ -150,29 +150,29 @@ MUTANTS = [
     Mutant("smc: reaching term dropped", "smc", "everywhere",
            lambda: _classic(smc, lambda m, f, g, p, r: g.eta * _sat(r.signals["s"], g.phi)), ("(5.24)-corrected",)),
     Mutant("smc: x_d'' for x_d''' (the print's typo)", "smc", "everywhere",
-           lambda: _classic(smc, lambda m, f, g, p, r: p.M / p.A * (m.xd[2] - m.xd[3])), ("(5.24)-corrected",)),
+           lambda: _classic(smc, lambda m, f, g, p, r: p.M / p.A2 * (m.xd[2] - m.xd[3])), ("(5.24)-corrected",)),
     Mutant("smc: sign(s) for sat(s/phi)", "smc", "inside the layer |s| < phi",
            lambda: _classic(smc, lambda m, f, g, p, r: g.eta * (_sat(r.signals["s"], g.phi) - ca.sign(r.signals["s"]))),
            ("(5.24)-corrected",)),
     Mutant("smc: feed-forward rate without the bristle term", "smc", "everywhere",
            _friction_without_bristle_rate, ("(5.24)-corrected",)),
     Mutant("cascade: A s doubled", "cascade", "everywhere",
-           lambda: _classic(cascade, lambda m, f, g, p, r: -p.A * r.signals["s"]), ("(5.55)",)),
+           lambda: _classic(cascade, lambda m, f, g, p, r: -p.A2 * r.signals["s"]), ("(5.55)",)),
     Mutant("cascade: k_p P~ sign flipped", "cascade", "everywhere",
            lambda: _classic(cascade, lambda m, f, g, p, r: 2 * g.k_p * r.signals["P_tilde"]), ("(5.55)",)),
     Mutant("cascade: +1e4 Pa/s within 1 kPa of P_s", "cascade", "P1 > P_s - 1 kPa",
            lambda: _classic(cascade, lambda m, f, g, p, r: ca.if_else(m.P1 > p.P_s - 1e3, 1e4, 0)), ("(5.55)",)),
     Mutant("backstepping: x_d'' for x_d''' (the print's typo)", "backstepping", "everywhere",
-           lambda: _classic(backstepping, lambda m, f, g, p, r: p.M / p.A * (m.xd[2] - m.xd[3])), ("(5.80)", "(5.80)-pneucas")),
+           lambda: _classic(backstepping, lambda m, f, g, p, r: p.M / p.A2 * (m.xd[2] - m.xd[3])), ("(5.80)", "(5.80)-pneucas")),
     Mutant("backstepping: k3 e3 halved above 0.5 m/s", "backstepping", "|v_p| > 0.5 m/s",
            lambda: _classic(backstepping, lambda m, f, g, p, r: ca.if_else(ca.fabs(m.v_p) > 0.5, 0.5 * g.k3 * r.signals["e3"], 0)),
            ("(5.80)", "(5.80)-pneucas")),
     Mutant("backstepping: (A/M) e2 coupling 0.1 % off", "backstepping", "everywhere",
-           lambda: _classic(backstepping, lambda m, f, g, p, r: -1e-3 * p.A / p.M * r.signals["e2"]), ("(5.80)",)),
+           lambda: _classic(backstepping, lambda m, f, g, p, r: -1e-3 * p.A2 / p.M * r.signals["e2"]), ("(5.80)",)),
     Mutant("backstepping: P2 term of p_hat with the wrong sign", "backstepping", "v_p != 0",
            lambda: _p_term_P2_sign(backstepping), ("(5.80)", "(5.80)-pneucas")),
     Mutant("dabsmc: coefficient of (k1 e1' - x_d'') as printed (G2 - k2)", "dabsmc", "everywhere",
-           lambda: _dab(lambda m, xi, g, p, r: (p.M / p.A * g.k2 + g.k2) * (g.k1 * _e1d(m) - m.xd[2])),
+           lambda: _dab(lambda m, xi, g, p, r: (p.M / p.A2 * g.k2 + g.k2) * (g.k1 * _e1d(m) - m.xd[2])),
            ("(5.124)*", "(5.127)-pneucas")),
     Mutant("dabsmc: sign(s) as a saturation 1 Pa wide", "dabsmc", "|s| < 1 Pa",
            lambda: _dab(lambda m, xi, g, p, r: g.eta * (ca.sign(r.signals["s"]) - _sat(r.signals["s"], 1.0))),

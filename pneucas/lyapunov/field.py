@@ -14,7 +14,7 @@ derivations assume; gains stay symbolic.
 
 References
 ----------
-Thesis (5.9)-(5.19), (5.89); SPEC §3.
+Thesis (5.9)-(5.19), (5.89); SPEC §3, §6 (two piston areas: :mod:`pneucas.controllers.base`).
 """
 
 from __future__ import annotations
@@ -27,11 +27,11 @@ import casadi as ca
 
 from .. import friction as fr
 from ..controllers import Measurement, design
-from ..controllers.base import control_gain, pneumatic_terms
+from ..controllers.base import area_ratios, control_gain, pneumatic_terms
 from ..params import symbolic
-from ..plant import chamber, flow
+from ..plant import chamber, flow, piston
 
-__all__ = ["Field", "build_field", "PLANT"]
+__all__ = ["Field", "build_field", "PLANT", "plant_rates", "load_rate", "design_pressure_rates"]
 
 PLANT = ("P1", "P2", "v_p", "x_p", "z")
 REF = ("x_d", "xd1", "xd2", "xd3")
@@ -44,9 +44,11 @@ class Field:
     Attributes
     ----------
     S, S_dot : state vector and its time derivative on the design model (SX columns): the
-        pressures enter as ``P1' = p + N``, ``P2' = 0`` with ``p`` the plant's (5.14) term and
-        ``N`` the law's demanded ``b A_v`` — ``P_Delta' = p + b A_v`` with ``b_hat = b`` (5.18),
-        valid for expressions that read the pressures through ``P_Delta = P1 - P2`` only.
+        pressures enter as ``P1' = (p + N)/lam``, ``P2' = 0`` with ``p`` the plant's (5.14) term,
+        ``N`` the law's demanded ``b A_v`` and ``lam = A1/A2`` — ``P_L' = p + b A_v`` with
+        ``b_hat = b`` (5.18), valid for expressions that read the pressures through the load
+        pressure ``P_L = (P1 - P2) + kappa (P1 - P_atm)`` only (``P_Delta = P1 - P2`` for
+        ``A1 == A2``, where ``lam`` is exactly 1).
     S_dot_plant : the physical rates (nozzle flow with ``A_v = N/b_hat``, floors and branches).
     names : names of the entries of ``S``.
     sym : every named symbol (states, ``xd4``, gains by name, parameters by name).
@@ -76,25 +78,43 @@ class Field:
 
 
 def plant_rates(P1, P2, v_p, x_p, z, A_v, p):
-    """Design-model plant: (2.21), (2.22), (3.10) with the orifice area ``A_v`` imposed."""
+    """Design-model plant: (2.21), (2.22), (3.10) with the orifice area ``A_v`` imposed; two
+    areas (SPEC §6): ``V1' = A1 v_p``, ``V2' = -A2 v_p``, force ``A1 P1 - A2 P2 - P_atm (A1 - A2)``."""
     gas = (p.P_s, p.P_atm, p.C_d, p.T, p.R, p.r)
-    V1, V2 = chamber.volumes(x_p, p.V01, p.V02, p.A, p.L)
+    V1, V2 = chamber.volumes(x_p, p.V01, p.V02, p.A1, p.A2, p.L)
     m1 = flow.chamber_mass_flow(A_v, P1, *gas)
     m2 = flow.chamber_mass_flow(-A_v, P2, *gas)
     g = fr.lugre_g(v_p, p.F_C, p.F_S, p.v_s, p.sigma0)
     zdot = fr.lugre_zdot(v_p, z, g)
     F_f = fr.lugre_force(v_p, z, zdot, p.sigma0, p.sigma1, p.sigma2)
-    return (chamber.pressure_rate(P1, V1, p.A * v_p, m1, p.alpha, p.R, p.T),
-            chamber.pressure_rate(P2, V2, -p.A * v_p, m2, p.alpha, p.R, p.T),
-            ((P1 - P2) * p.A - F_f) / p.M, v_p, zdot, F_f)
+    return (chamber.pressure_rate(P1, V1, p.A1 * v_p, m1, p.alpha, p.R, p.T),
+            chamber.pressure_rate(P2, V2, -p.A2 * v_p, m2, p.alpha, p.R, p.T),
+            piston.acceleration(piston.pneumatic_force(P1, P2, p.P_atm, p.A1, p.A2), F_f, 0.0, p.M), v_p, zdot, F_f)
+
+
+def load_rate(P1_dot, P2_dot, p):
+    """``P_L' = lam P1' - P2'``, ``lam = A1/A2`` (the load pressure of
+    :func:`pneucas.controllers.base.load_pressure`; ``P_atm`` is constant), Pa/s."""
+    return area_ratios(p).lam * P1_dot - P2_dot
+
+
+def design_pressure_rates(PL_dot, p):
+    """``(P1', P2') = (P_L'/lam, 0)``: pressure rates giving the load pressure the rate ``PL_dot``
+    (the design model (5.18) fixes ``P_L'`` only; for ``A1 == A2`` it is ``(P_Delta', 0)``)."""
+    return PL_dot / area_ratios(p).lam, 0
 
 
 @functools.cache
-def build_field(controller: str, compensation: str, options: tuple = (), variant: str | None = None) -> Field:
+def build_field(controller: str, compensation: str, options: tuple = (), variant: str | None = None,
+                symmetric: bool = False) -> Field:
     """The design-model closed loop of ``controller`` (see module docstring).
 
     ``options`` as sorted ``(name, value)`` pairs (``pneucas.gains.OPTIONS``); ``variant``
-    overrides the DAB-SMC law variant.
+    overrides the DAB-SMC law variant.  ``symmetric``: for parameters with ``A1 == A2`` only —
+    the expressions read one area symbol (``A2`` is ``A1``'s), so ``kappa = (A1 - A1)/A1`` and
+    ``lam = A1/A1`` fold to 0 and 1 as the graph is built and every expression is the thesis's
+    one-area expression, operation for operation (same tapes, degree bounds and enclosures as a
+    one-area model); the parameter vector keeps its ``A2`` entry, unused.
     """
     d = design(controller)
     opts = dict(options)
@@ -103,6 +123,8 @@ def build_field(controller: str, compensation: str, options: tuple = (), variant
     opts["variant"] = variant or opts.get("variant", "derived")
     states = d.states(compensation)
     p, pn = symbolic()
+    if symmetric:
+        pn = SimpleNamespace(**{**vars(pn), "A2": pn.A1})
     g = ca.SX.sym("g", len(d.gains))
     gn = {n: g[i] for i, n in enumerate(d.gains)}
     plant = [ca.SX.sym(n) for n in PLANT]
@@ -119,10 +141,11 @@ def build_field(controller: str, compensation: str, options: tuple = (), variant
     P1d, P2d, vd, xd_, zd, F_f = plant_rates(P1, P2, v_p, x_p, z, A_v, pn)
     S = ca.vertcat(*plant, *xi, *ref)
     rest = [vd, xd_, zd, *[res.state_rates[n] for n in states], *ref[1:], xd4]
-    S_dot = ca.vertcat(P1d0 - P2d0 + res.N, 0, *rest)  # (5.18) with b_hat = b
+    p_term = load_rate(P1d0, P2d0, pn)  # the plant's P_L' at A_v = 0: (5.14) with two areas
+    S_dot = ca.vertcat(*design_pressure_rates(p_term + res.N, pn), *rest)  # (5.18) with b_hat = b
     S_dot_plant = ca.vertcat(P1d, P2d, *rest)
     names = PLANT + states + REF
     sym = SimpleNamespace(**dict(zip(names, list(plant) + xi + ref)), xd4=xd4, **gn,
                           **{n: getattr(pn, n) for n in vars(pn)})
-    signals = {**res.signals, "A_v": A_v, "N": res.N, "F_f": F_f, "a_true": a_true, "p": P1d0 - P2d0}
+    signals = {**res.signals, "A_v": A_v, "N": res.N, "F_f": F_f, "a_true": a_true, "p": p_term}
     return Field(S, S_dot, names, sym, p, g, signals, ca.vertcat(xd4), S_dot_plant)

@@ -2,7 +2,8 @@
 
 Field: chamber-1 pressure ``P`` with the plant's law (6.11) and its estimate ``P_hat`` from
 pneucas's observer (:func:`pneucas.observers.pressure_observer_rates`, (6.9)), the same
-``alpha`` in both (as the proof assumes), volume ``V = V01 + A(L/2 + x_p)``, ``V' = A v_p``, and a
+``alpha`` in both (as the proof assumes), volume ``V = V01 + A1 (L/2 + x_p)``, ``V' = A1 v_p`` (the
+cap side's area, SPEC §6; chamber 2 is the same argument with ``A2``), and a
 free control voltage ``u`` (any control signal) giving the observer's orifice area
 ``A_v = w sat(k_v u_e)`` (5.10), which the plant sees too.
 
@@ -41,18 +42,18 @@ def observer_claims():
     p, pn = symbolic()
     X = ca.SX.sym("X", len(OBSERVER_NAMES))
     P, P_hat, x_p, v_p, u, alpha = (X[i] for i in range(len(OBSERVER_NAMES)))
-    V, _ = chamber.volumes(x_p, pn.V01, pn.V02, pn.A, pn.L)
+    V, _ = chamber.volumes(x_p, pn.V01, pn.V02, pn.A1, pn.A2, pn.L)
     A_v = valve.orifice_area(pn.k_v * valve.deadband(valve.limit_input(u, pn.u_max), pn.u_db), pn.w, pn.x_v_max)
     m, m_hat = _flow(P, A_v, pn), _flow(P_hat, A_v, pn)
     S = ca.vertcat(P, P_hat, x_p)
-    S_dot = ca.vertcat(chamber.pressure_rate(P, V, pn.A * v_p, m, alpha, pn.R, pn.T),  # (6.11)
+    S_dot = ca.vertcat(chamber.pressure_rate(P, V, pn.A1 * v_p, m, alpha, pn.R, pn.T),  # (6.11), V' = A1 v_p
                        pressure_observer_rates(P_hat, P_hat, x_p, v_p, u, pn, alpha)[0],  # (6.9), chamber 1
                        v_p)
     V_l = (P * V - P_hat * V) ** 2 / 2  # (6.10)
     V_l_dot = ca.jtimes(V_l, S, S_dot)
     claims = [
         Claim("(6.13)", "V_l' = alpha R T V (P - P_hat)(m' - m_hat')", V_l_dot,
-              alpha * pn.R * pn.T * V * (P - P_hat) * (m - m_hat), (1 - alpha) * V * pn.A * v_p * (P - P_hat) ** 2,
+              alpha * pn.R * pn.T * V * (P - P_hat) * (m - m_hat), (1 - alpha) * V * pn.A1 * v_p * (P - P_hat) ** 2,
               "alpha = 1 (isothermal) or a piston at rest: neglected term (1 - alpha) V V' (P - P_hat)^2, "
               "whose sign is that of -v_p for alpha > 1",
               correction="V_l' = alpha R T V (P - P_hat)(m' - m_hat') + (1 - alpha) V V' (P - P_hat)^2"),
