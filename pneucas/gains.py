@@ -27,8 +27,8 @@ import numpy as np
 from ._toml import finite_real, read_toml
 from .controllers import design
 
-__all__ = ["Gains", "GainError", "load_gains", "save_gains", "shipped", "initial_estimates", "SHIPPED_DIR", "OPTIONS",
-           "OBSERVER_DEFAULTS"]
+__all__ = ["Gains", "GainError", "load_gains", "save_gains", "shipped", "initial_estimates", "observer_start",
+           "SHIPPED_DIR", "OPTIONS", "OBSERVER_DEFAULTS", "OBSERVER_KEYS", "THESIS_OBSERVER_START"]
 
 SHIPPED_DIR = Path(__file__).with_name("data") / "gains"
 
@@ -59,9 +59,13 @@ model (3.10) (the estimate ``sigma0_hat z0_hat`` would push along the deflection
 against it); micro-damping ``sigma1`` and ``sigma1 + sigma2`` may be 0 (no damping), not < 0."""
 _DIVISORS = {"smc": ("phi",), "dabsmc": ("gamma0", "gamma1", "gamma12")}
 """Gains the laws divide by, which must be > 0 (the others only >= 0: 0 switches a term off)."""
-OBSERVER_DEFAULTS = {"alpha": 1.4, "P1_hat0": 250e3, "P2_hat0": 250e3}
-"""Pressure observer: polytropic ``alpha`` in [1, r] (Pa-free), initial estimates in Pa (the
-true initial pressures are 305.9 kPa, so the observer starts 56 kPa off)."""
+OBSERVER_DEFAULTS = {"alpha": 1.4}
+"""Pressure observer: polytropic ``alpha`` in [1, r] (-).  The initial estimates ``P1_hat0``,
+``P2_hat0`` (Pa) default to :func:`observer_start` of the controller's model."""
+OBSERVER_KEYS = ("alpha", "P1_hat0", "P2_hat0")
+"""Keys of a gain file's ``[observer]`` table."""
+THESIS_OBSERVER_START = 250e3
+"""Pa: where §6.4 starts the pressure observer, with the chambers at the canonical 305.9 kPa."""
 
 
 class GainError(ValueError):
@@ -122,8 +126,8 @@ class Gains:
                 raise GainError(f"initial.{name}: unknown initial estimate for {self.controller}")
             _number(f"initial.{name}", value, positive=INITIAL[name] == "positive", nonnegative=True)
         for name, value in self.observer.items():
-            if name not in OBSERVER_DEFAULTS:
-                raise GainError(f"observer.{name}: unknown observer setting (expected {', '.join(OBSERVER_DEFAULTS)})")
+            if name not in OBSERVER_KEYS:
+                raise GainError(f"observer.{name}: unknown observer setting (expected {', '.join(OBSERVER_KEYS)})")
             _number(f"observer.{name}", value, positive=True)
         alpha = self.observer.get("alpha", OBSERVER_DEFAULTS["alpha"])
         if not 1.0 <= alpha <= 1.4:
@@ -208,13 +212,36 @@ def initial_estimates(gains: Gains, controller_params) -> dict:
     From the *controller's* model ``controller_params`` (never the plant's): the adaptive
     estimates start at its ``sigma0, sigma1, sigma1 + sigma2`` unless the gain file's
     ``[initial]`` says otherwise; the friction observers at ``z = 0``; the pressure observer at
-    ``[observer]`` ``P1_hat0, P2_hat0`` (SPEC §5 "Plant vs controller model").
+    ``[observer]`` ``P1_hat0, P2_hat0``, each defaulting to :func:`observer_start` of the
+    controller's model (SPEC §5 "Plant vs controller model", §6 derived defaults).
     """
     p = controller_params
     init = {"z_hat": 0.0, "z0_hat": 0.0, "z1_hat": 0.0, "sigma0_hat": p.sigma0, "sigma1_hat": p.sigma1,
             "sigma12_hat": p.sigma1 + p.sigma2} | gains.initial
-    obs = OBSERVER_DEFAULTS | gains.observer
+    P1_hat0, P2_hat0 = observer_start(p)
+    obs = {"P1_hat0": P1_hat0, "P2_hat0": P2_hat0} | gains.observer
     return init | {"P1_hat": obs["P1_hat0"], "P2_hat": obs["P2_hat0"]}
+
+
+def observer_start(controller_params) -> tuple[float, float]:
+    """Default start ``(P1_hat0, P2_hat0)`` of the pressure observer (6.9), Pa.
+
+    The thesis (§6.4) starts the observer at 250 kPa with both chambers at 305.9 kPa: 27.4 % of
+    the initial gauge pressure ``P1_0 - P_atm`` below it.  The default keeps that relative
+    offset for each chamber of the controller's model ``p``:
+
+    ``P_i_hat0 = P_i0 - delta (P_i0 - P_atm)/(P1_0c - P_atm_c)``,  ``delta = P1_0c - 250 kPa``,
+
+    with ``c`` the canonical values, so an observer on another cylinder starts as far from its
+    own initial pressures, relatively, as the thesis's (not 250 kPa whatever the supply).  For
+    a model with the canonical ``P_i0`` and ``P_atm`` the ratio is exactly 1.0 and the result
+    is exactly 250e3 (``delta`` is exact: the two numbers are within a factor 2).
+    """
+    from .params import Params
+
+    c, p = Params.canonical(), controller_params
+    delta = c.P1_0 - THESIS_OBSERVER_START
+    return tuple(float(P0 - delta * ((P0 - p.P_atm) / (c.P1_0 - c.P_atm))) for P0 in (p.P1_0, p.P2_0))
 
 
 def shipped(controller: str, which: str = "thesis") -> Gains:

@@ -139,3 +139,25 @@ def test_controller_params_flag_errors_exit_2(tmp_path, run_main):
     rc, _, err = run_main(["tune", tmp_path / "spec.toml", "--controller-params", missing, "--out", tmp_path / "g.toml"])
     assert rc == 2 and len(err.strip().splitlines()) == 1 and str(missing) in err
     assert not (tmp_path / "exp").exists() and not (tmp_path / "g.toml").exists()
+
+
+def test_observer_start_follows_the_controller_model():
+    """Without [observer] P1_hat0/P2_hat0 the observer starts 27.4 % of each chamber's initial
+    gauge pressure below it (the thesis's 250 kPa vs 305.9 kPa), from the controller's model;
+    exactly 250e3 for the canonical one; a gain file's value wins."""
+    from pathlib import Path
+
+    from pneucas.gains import initial_estimates, observer_start
+    from pneucas.params import load
+
+    assert observer_start(CTRL) == (250e3, 250e3)
+    small = load(Path(__file__).with_name("data") / "small_cylinder.toml")
+    fraction = 1 - (305914.8 - 250e3) / (305914.8 - 101971.6)  # 0.72583...
+    P1_hat0, P2_hat0 = observer_start(small)
+    assert P1_hat0 == pytest.approx(101325.0 + fraction * (401325.0 - 101325.0), rel=1e-14)
+    assert P2_hat0 == pytest.approx(101325.0 + fraction * (small.P2_0 - 101325.0), rel=1e-14)
+    gains = shipped("backstepping")
+    set_one = Gains("backstepping", gains.values, gains.options, {}, {"P2_hat0": 3.0e5}, gains.label)
+    init = initial_estimates(set_one, small)
+    assert (init["P1_hat"], init["P2_hat"]) == (P1_hat0, 3.0e5)
+    assert initial_estimates(gains, PLANT)["P1_hat"] == 250e3  # PLANT has the canonical pressures too
