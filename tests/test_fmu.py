@@ -93,7 +93,7 @@ def test_fmu_validates(fmus, kind, controller, options):
     md = read_model_description(str(path))
     assert md.fmiVersion == "2.0" and md.modelExchange is not None and md.coSimulation is not None
     params = {v.name for v in md.modelVariables if v.causality == "parameter"}
-    assert {"M", "A", "P_s", "C_d"} <= params  # physical parameters are FMU parameters
+    assert {"M", "A1", "A2", "P_s", "C_d"} <= params  # physical parameters are FMU parameters
     assert "x_v0" not in params  # the initial state is the states' start values, not a parameter
 
 
