@@ -12,7 +12,7 @@ import functools
 import casadi as ca
 import numpy as np
 
-from .inputs import open_loop_input
+from .inputs import HELD, HeldInput, open_loop_input
 from .integrate import horizon, rk4_step
 from .params import Params
 from .plant import OUTPUTS, STATE_UNITS, STATES, build_plant
@@ -54,6 +54,12 @@ def _open_loop_step(input_name: str, friction: str, dt: float, substeps: int, fl
     x = ca.SX.sym("x", 6)
     t = ca.SX.sym("t")
     p = ca.SX.sym("p", plant.f.size1_in(2))
+    if input_name == HELD:  # a recorded command: the time input is the column [t; u_k], u_k held over the step
+        tk, w = ca.SX.sym("t", 2), ca.SX.sym("w", 1 + p.shape[0])
+        rhs = ca.Function("rhs", [x, t, w], [plant.f(x, w[0], w[1:])], ["x", "t", "w"], ["xdot"])
+        step = rk4_step(rhs, dt, substeps)(x, tk[0], ca.vertcat(tk[1], p))
+        return (ca.Function("held_step", [x, tk, p], [step], ["x", "t", "p"], ["x_next"]),
+                ca.Function("out", [x, tk, p], [ca.vertcat(*plant.h(x, tk[1], p))], ["x", "t", "p"], ["y"]))
     u = open_loop_input(input_name, t)
     rhs = ca.Function("rhs", [x, t, p], [plant.f(x, u, p)], ["x", "t", "p"], ["xdot"])
     out = ca.Function("out", [x, t, p], [ca.vertcat(*plant.h(x, u, p))], ["x", "t", "p"], ["y"])
@@ -87,15 +93,19 @@ def check_trajectory(t: np.ndarray, X: np.ndarray, names=STATES, closed_loop: bo
 
 
 def simulate_open_loop(input: str = "sine", params: Params | None = None, friction: str = "lugre",
-                       duration: float = 20.0, dt: float = 1e-3, substeps: int = 1, backend: str | None = None) -> SimResult:
-    """Simulate the open-loop plant driven by ``u(t)`` of (6.1) or (6.2).
+                       duration: float | None = None, dt: float = 1e-3, substeps: int = 1,
+                       backend: str | None = None) -> SimResult:
+    """Simulate the open-loop plant driven by ``u(t)`` of (6.1) or (6.2), or by a recorded command.
 
     Parameters
     ----------
-    input : "sine" (6.1) or "dsine" (6.2).
+    input : "sine" (6.1), "dsine" (6.2) or a :class:`pneucas.inputs.HeldInput`
+        (:func:`pneucas.inputs.load_input`: held per step; its rows must fall on the step grid and
+        stay within ``params``' ``u_max``).
     params : physical parameters (default: canonical).
     friction : "lugre" or "none".
-    duration, dt : horizon and RK4 step, s (1 ms as in §6.1).
+    duration, dt : horizon and RK4 step, s (1 ms as in §6.1); ``duration`` ``None``: 20 s, or a
+        recorded command's last ``t``.
     substeps : RK4 sub-steps per ``dt`` (the input is still evaluated at the stage times).
     backend : "vm" (CasADi VM) or "compiled" (generated C, built once and cached; VM with a
         notice when no C compiler exists); ``None``: ``$PNEUCAS_BACKEND``, else "vm".
@@ -117,20 +127,29 @@ def simulate_open_loop(input: str = "sine", params: Params | None = None, fricti
     (0.1, ('x_v', 'P1', 'P2'))
     """
     params = Params.canonical() if params is None else params
+    held = isinstance(input, HeldInput)
+    if duration is None:
+        duration = input.end if held else 20.0
     n = step_count(duration, dt)
     t = np.arange(n + 1) * dt
+    grid = t[None, :]
+    if held:
+        input.check(params)
+        grid = np.vstack([t, input.samples(dt, n)])
+    structure = HELD if held else input
     pv = params.vector()
     x0 = params.initial_state()
     from .codegen.compiled import compiled_trajectory, use_compiled
 
     if use_compiled(backend):
-        X, Y = compiled_trajectory(*_open_loop_step(input, friction, float(dt), substeps, params.flow_model))(x0, t, [pv])
+        X, Y = compiled_trajectory(*_open_loop_step(structure, friction, float(dt), substeps, params.flow_model))(
+            x0, grid, [pv])
         check_trajectory(t, X)
     else:
-        run, out = _open_loop_functions(input, friction, float(dt), n, substeps, params.flow_model)
-        X = np.hstack([x0[:, None], np.asarray(run(x0, t[None, :-1], pv))])
+        run, out = _open_loop_functions(structure, friction, float(dt), n, substeps, params.flow_model)
+        X = np.hstack([x0[:, None], np.asarray(run(x0, grid[:, :-1], pv))])
         check_trajectory(t, X)
-        Y = np.asarray(out(X, t[None, :], pv))
+        Y = np.asarray(out(X, grid, pv))
     names = list(OUTPUTS)
     u = Y[names.index("u_lim")]
     extra = [k for k in OUTPUTS if k not in ("F_f", "u_lim")]
