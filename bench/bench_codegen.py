@@ -12,23 +12,29 @@
    (``bench/plant_harness.c``, which checks the two trajectories agree to 1e-12), in two
    floating-point modes: IEEE (x86-64 default, subnormals computed in full) and FTZ/DAZ
    (MXCSR flush-to-zero and denormals-are-zero set at run time: same binary, same
-   instructions).  Variants show where time goes: CasADi's code with libm's fmax/fmin calls,
-   both codes without the spool-at-rest fix (subnormal spool), the hand-written code with
-   every nozzle evaluated.
+   instructions).  The target comparison ("shipped") is against the hand-written step that
+   evaluates every nozzle (``-DHW_EXACT_FLOWS``), as the SPEC formula does.  Variants show
+   where time goes: the hand-written step skipping a resting spool's nozzles (a shortcut that
+   is not bit-identical), the generated code with the signaling fmax/fmin comparisons of
+   before issue 20 or with libm's fmax/fmin calls, both codes without the spool-at-rest fix
+   (subnormal spool).  ``--callgrind`` adds each code's instructions per step (callgrind,
+   libm included): repeatable where the clocks are not.
 3. ns per call of each exported controller step (``bench/controller_harness.c``).
 
 All C timings come from inside the C programs: CLOCK_PROCESS_CPUTIME_ID and CLOCK_MONOTONIC,
 medians over repeats.  Python timings: time.process_time and time.perf_counter, medians.
-Targets (the issue): compiled closed loop >= 100x the Python loop; generated plant step within
-1.5x of the hand-written one; exported controller step under 1 us.  ``--quick`` runs a reduced
-version of every section (for the tests: correctness, not timing).
+Targets (the issues): compiled closed loop >= 100x the Python loop; generated plant step within
+1.15x of the hand-written one that computes the same flows (issue 20); exported controller step
+under 1 us.  ``--quick`` runs a reduced version of every section (for the tests: correctness,
+not timing).
 
-Run:  python bench/bench_codegen.py [--repeats 7] [--numpy-repeats 3] [--ivp-duration 20] [--quick]
+Run:  python bench/bench_codegen.py [--repeats 7] [--numpy-repeats 3] [--ivp-duration 20] [--callgrind] [--quick]
 """
 
 from __future__ import annotations
 
 import argparse
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -149,21 +155,45 @@ def _export_variant(folder, snippet):
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
-# label -> (generated-code snippet, hand-written defines)
+# The inlined fmax/fmin before issue 20: C's signaling comparisons (see pneucas.codegen.csource._INLINE).
+SIGNALING_MINMAX = ("import pneucas.codegen.csource as c; c._INLINE.update({k: v.replace('isgreaterequal(x, y)', "
+                    "'x >= y').replace('islessequal(x, y)', 'x <= y').replace('isnan(y)', 'y != y') "
+                    "for k, v in c._INLINE.items()})")
+EXACT = "-DHW_EXACT_FLOWS"  # the hand-written step evaluates every nozzle, as the SPEC formula (and pneucas) do
+
+# label -> (generated-code snippet, hand-written defines).  The first is the target comparison:
+# both codes compute the same flows (the hand-written one with its own algebra, to 1e-12).
 PLANT_VARIANTS = {
-    "shipped": ("", ()),
-    "hand-written with every nozzle (-DHW_EXACT_FLOWS)": ("", ("-DHW_EXACT_FLOWS",)),
+    "shipped": ("", (EXACT,)),
+    "hand-written skipping a resting spool's nozzles": ("", ()),
+    "generated with signaling fmax/fmin (before issue 20)": (SIGNALING_MINMAX, (EXACT,)),
     "no spool-at-rest fix in either (subnormal spool)": ("import pneucas.plant.valve as v; v.SPOOL_AT_REST = 0.0",
-                                                         ("-DHW_NO_SPOOL_REST",)),
-    "generated with CasADi's libm fmax/fmin calls": ("import pneucas.codegen.csource as c; c._INLINE.clear()", ()),
+                                                         (EXACT, "-DHW_NO_SPOOL_REST")),
+    "generated with CasADi's libm fmax/fmin calls": ("import pneucas.codegen.csource as c; c._INLINE.clear()", (EXACT,)),
 }
+RATIO_NOTES = {"shipped": "vs the hand-written step with every nozzle; target <= 1.15x",
+               "hand-written skipping a resting spool's nozzles": "not bit-identical shortcut, no target"}
+RATIO_NAMES = {"shipped": "generated/handwritten_plant",
+               "hand-written skipping a resting spool's nozzles": "generated/handwritten_plant_spool_shortcut"}
+
+
+def _instructions(exe, function):
+    """Instructions per step executed inside ``function`` and its callees (libm's pow, exp), one run of
+    the harness (1 repeat, FTZ/DAZ) under callgrind: repeatable, unlike the clocks."""
+    proc = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null",
+                           f"--toggle-collect={function}", str(exe), "1", "ftz"], capture_output=True, text=True)
+    collected = [line for line in proc.stderr.splitlines() if "Collected :" in line]
+    return int(collected[-1].split(":")[-1]) / 20000  # N steps of plant_harness.c
 
 
 def plant_step(args, tmp, report):
     section("open-loop plant RK4 step: generated C vs hand-written C99 (20 s dsine input, u held per step)")
     cc = list(find_compiler().command)
     variants = dict(list(PLANT_VARIANTS.items())[:1]) if args.quick else PLANT_VARIANTS
-    exported = {}
+    callgrind = args.callgrind and shutil.which("valgrind") is not None
+    if args.callgrind and not callgrind:
+        print("  (--callgrind: valgrind not found, instruction counts skipped)")
+    exported, counts = {}, []
     print(f"  {'variant':<52} {'mode':<5} {'generated ns/step':>18} {'hand-written ns/step':>21} {'gen/hand':>9}")
     print(f"  {'':<52} {'':<5} {'cpu':>8} {'wall':>9} {'cpu':>10} {'wall':>10} {'cpu':>9}")
     for i, (label, (snippet, defines)) in enumerate(variants.items()):
@@ -185,14 +215,19 @@ def plant_step(args, tmp, report):
             g = (float(kv["generated_cpu_ns"]), float(kv["generated_wall_ns"]))
             h = (float(kv["handwritten_cpu_ns"]), float(kv["handwritten_wall_ns"]))
             print(f"  {label:<52} {mode:<5} {g[0]:8.1f} {g[1]:9.1f} {h[0]:10.1f} {h[1]:10.1f} {g[0] / h[0]:8.2f}x")
-            if label == "shipped":
-                report.ratio(f"generated/handwritten_plant[{mode}]", g, h, "target <= 1.5x")
+            if label in RATIO_NAMES:
+                report.ratio(f"{RATIO_NAMES[label]}[{mode}]", g, h, RATIO_NOTES[label])
+        if callgrind:
+            counts.append((label, _instructions(exe, "plant_step"), _instructions(exe, "hw_plant_step")))
+    for label, g, h in counts:
+        print(f"  instructions per step (callgrind, FTZ/DAZ) {label:<52} generated {g:7.0f}, hand-written {h:7.0f}: "
+              f"{g / h:.2f}x")
     ops = op_counts(make_export("plant").entries["step"].function)
     pows = ops.get("OP_POW", 0) + ops.get("OP_CONSTPOW", 0)
     print(f"  CasADi operations of the baked plant step: {sum(ops.values())} arithmetic ({pows} powers, "
           f"{ops['OP_SQRT']} square roots, {ops.get('OP_EXP', 0)} exp, {ops.get('OP_FMAX', 0)} fmax, "
-          f"{ops.get('OP_IF_ELSE_ZERO', 0)} if_else_zero); the hand-written step: per RK4 stage at most one nozzle "
-          f"per chamber, one power each, none while the spool is at rest")
+          f"{ops.get('OP_DIV', 0)} divisions, {ops.get('OP_IF_ELSE_ZERO', 0)} if_else_zero); the hand-written step: "
+          f"per RK4 stage at most one nozzle per chamber, one power each (none when choked), reciprocals hoisted")
 
 
 def controller_steps(args, tmp, report):
@@ -228,6 +263,8 @@ def main(argv=None) -> int:
     ap.add_argument("--gains", choices=("hand", "thesis"), default="hand",
                     help="DAB-SMC gain set (thesis: saturates at +-5 V most of the run)")
     ap.add_argument("--only", choices=("closed-loop", "plant", "controller"), help="run one section")
+    ap.add_argument("--callgrind", action="store_true",
+                    help="also count the instructions of each plant step under valgrind's callgrind (repeatable)")
     ap.add_argument("--quick", action="store_true",
                     help="reduced run (0.3 s loop, 1 repeat, one plant variant, one controller): checks, not timing")
     args = ap.parse_args(argv)
