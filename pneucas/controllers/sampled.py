@@ -71,7 +71,7 @@ def build_controller(controller: str, compensation: str = "none", observer: str 
 
     ``observer = "pressure"`` or ``sensors.pressure = "observer"`` replaces the pressures by the
     observer (6.9); ``sensors.acceleration = "observer"`` gives the laws the model-based
-    ``((P1 - P2) A - F_hat)/M`` and DAB-SMC its observer (5.134).
+    ``(A2 P_L - F_hat)/M`` (:func:`.base.model_acceleration`) and DAB-SMC its observer (5.134).
     """
     d = design(controller)
     d.check(compensation)
