@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 from fractions import Fraction
 
 import casadi as ca
@@ -27,7 +28,7 @@ from .lyapunov.claims import (backstepping_claims, cascade_claims, dabsmc_claims
 from .lyapunov.design_model import floor_verdict
 from .lyapunov.envelope import derivation, describe, envelope
 from .lyapunov.exact import Exact, is_identity
-from .lyapunov.field import build_field, design_pressure_rates, load_rate
+from .lyapunov.field import build_field, design_pressure_rates
 from .lyapunov.interval import evaluate
 from .lyapunov.laws import compare_terms, solve_affine
 from .lyapunov.observer import OBSERVER_NAMES, monotone_verdict, observer_claims
@@ -45,17 +46,41 @@ class VerifyError(ValueError):
     """Gains or a box that cannot be verified meaningfully (one line naming why)."""
 
 
-def _setting(f, gains, params, env, samples, starts, seed):
-    return Setting([f.S, f.extra, f.g, f.p], {2: gains.vector(), 3: params.vector()}, list(f.names) + ["xd4"],
-                   env, samples, starts, seed)
+@dataclass(frozen=True)
+class _Models:
+    """The plant (``plant``, its file) and the law's design model (``design``, the controller's
+    file; the same object unless given apart)."""
+
+    plant: Params
+    design: Params
+
+    @property
+    def split(self) -> bool:
+        return self.design != self.plant
+
+    def field(self, controller, compensation, options: dict, variant=None):
+        """The closed loop of :func:`~pneucas.lyapunov.field.build_field` for these models."""
+        return build_field(controller, compensation, tuple(sorted(options.items())), variant,
+                           symmetric=not self.split and self.plant.A1 == self.plant.A2, split=self.split)
+
+    def setting(self, f, gains, env, samples, starts, seed) -> Setting:
+        fixed = {2: gains.vector(), 3: self.plant.vector()} | ({4: self.design.vector()} if f.pc is not None else {})
+        return Setting(f.inputs(), fixed, list(f.names) + ["xd4"], env, samples, starts, seed)
 
 
 def verify(controller: str, gains: Gains | None = None, box: dict | None = None, samples: int = 4000,
-           starts: int = 8, seed: int = 0, params: Params | None = None) -> dict:
+           starts: int = 8, seed: int = 0, params: Params | None = None,
+           controller_params: Params | None = None) -> dict:
     """The verification report of ``controller`` at ``gains`` (default: the thesis set).
 
     ``params``: the plant (default: the canonical file); the envelope is derived from it
-    (:mod:`pneucas.lyapunov.envelope`).  ``box``: coordinates replacing the envelope's (inside
+    (:mod:`pneucas.lyapunov.envelope`).  ``controller_params``: the design model the law is
+    built on (default: ``params``).  When they differ, the laws, their ``b_hat``, Q and every
+    parameter a claim's printed side reads are the design model's, the plant's truth (pressure
+    rates with the static valve, acceleration, friction) is the plant's, and the pressure-
+    observer claims are decided on the plant (the observer's argument assumes its model is the
+    plant); the law re-derivations (``laws``) are a property of the design and are made on the
+    design model alone.  ``box``: coordinates replacing the envelope's (inside
     the file's physical limits, else :class:`~pneucas.lyapunov.envelope.BoxError`).
     Returns a JSON-ready dict (strict JSON: non-finite numbers are replaced by None and listed
     under ``non_finite``) with ``controller``, ``gains``, ``configuration``, ``envelope``,
@@ -69,24 +94,30 @@ def verify(controller: str, gains: Gains | None = None, box: dict | None = None,
         raise VerifyError("gains: every gain (other than the divisors) is zero: the checked terms vanish and each "
                           "claim would hold vacuously")
     params = Params.canonical() if params is None else params
-    if params.flow_model != "nozzle":
-        raise VerifyError(f"valve.flow_model: verify decides the claims on the nozzle valve the laws' (5.17) assumes; "
-                          f"{params.flow_model!r} is not supported")
+    models = _Models(params, params if controller_params is None else controller_params)
+    for where, p in (("params", models.plant), ("controller_params", models.design)):
+        if p.flow_model != "nozzle":
+            raise VerifyError(f"{where}: valve.flow_model: verify decides the claims on the nozzle valve the laws' "
+                              f"(5.17) assumes; {p.flow_model!r} is not supported")
     env = envelope(params, box)
     comp = COMPENSATION[controller]
     config = dict(gains.options)
-    f = build_field(controller, comp, tuple(sorted(gains.options.items())), symmetric=params.A1 == params.A2)
-    st = _setting(f, gains, params, env, samples, starts, seed)
+    f = models.field(controller, comp, gains.options)
+    st = models.setting(f, gains, env, samples, starts, seed)
     report = {"controller": controller, "gains": {"label": gains.label, **gains.values}, "compensation": comp,
               "configuration": config, "envelope": describe(env, st.names),
-              "envelope_bounds": derivation(params, env), "notes": _notes(config, params)}
+              "envelope_bounds": derivation(params, env), "notes": _notes(config, models)}
     if controller == "dabsmc":
-        verdicts, extra = _dabsmc(f, gains, params, env, st, config)
+        verdicts, extra = _dabsmc(f, gains, models, env, st, config)
         report |= extra
     else:
-        verdicts = _classic(controller, f, gains, params, st)
-    verdicts += _design_model(f, st, params, env)
+        verdicts = _classic(controller, f, gains, models.design, st)
+    verdicts += _design_model(f, st, models.design, env)
     report["claims"] = [v.as_dict() for v in verdicts]
+    if models.split:  # the laws re-derived on the design model alone
+        design = _Models(models.design, models.design)
+        f = design.field(controller, comp, gains.options)
+        st = design.setting(f, gains, env, samples, starts, seed)
     report["laws"] = _law_comparisons(controller, f, st, config)
     report["elapsed_s"] = time.perf_counter() - t0
     return _strict(report)
@@ -157,15 +188,14 @@ def _stability(cid, what, identity: Verdict, forms: list, vdot, st) -> list:
 
 # -- DAB-SMC ----------------------------------------------------------------------------------
 
-def _dabsmc(f, gains, params, env, st, config):
+def _dabsmc(f, gains, models, env, st, config):
     y = f.sym
     fhat = config["fhat_dot"]
     thesis = tuple(sorted({**gains.options, "fhat_dot": "neglected"}.items()))  # (5.116), as printed
     Q_pr = Q_printed(y.k1, y.k2, y.k3, y.Gamma1, y.Gamma2, y.A2, y.M)
     Q_sym = Q_derived(y.k1, y.k2, y.k3, y.Gamma1, y.Gamma2, y.A2, y.M)
-    symmetric = params.A1 == params.A2
-    f_printed = build_field("dabsmc", "adaptive", thesis, variant="printed", symmetric=symmetric)
-    st_printed = _setting(f_printed, gains, params, env, st.samples, st.starts, st.seed)
+    f_printed = models.field("dabsmc", "adaptive", dict(thesis), variant="printed")
+    st_printed = models.setting(f_printed, gains, env, st.samples, st.starts, st.seed)
     printed = dabsmc_claims(f_printed, Q_printed(*_args(f_printed)))
     verdicts = [decide(c, st_printed) for c in printed[:3]]  # the thesis's claims with the thesis's laws
     e1, e2, e3, s, V2, V3, sig = dabsmc_errors(f)
@@ -180,7 +210,7 @@ def _dabsmc(f, gains, params, env, st, config):
     star.append(Claim("(5.128)*", "V3' = -e^T Q e - eta|s| - sigma terms with the derived Q", ours[3].derived,
                       -ca.mtimes([e.T, Q_sym, e]) - y.eta * ca.fabs(s) + sig, neglected, assumption))
     verdicts += [decide(c, st) for c in star]
-    q_verdicts, q_report = _q_claims(gains, params)
+    q_verdicts, q_report = _q_claims(gains, models.design)
     verdicts += q_verdicts
     expr, x, names, lo, hi = sign_terms(f, env)
     signs = decide(Claim("(5.124)-signs", "-sigma0 |v|/g z~0^2 - sigma1 |v|/g z~1^2 <= 0", expr, ca.SX(0),
@@ -194,11 +224,10 @@ def _dabsmc(f, gains, params, env, st, config):
     verdicts += _stability("dabsmc: V3' <= 0", "V3' = -e^T Q e - eta|s| - sigma terms", by_id["(5.128)*"],
                            [by_id["(5.130)"], by_id["(5.124)-eta"], signs], ours[3].derived, st)
     # the acceleration observer (5.134), on the loop that runs it
-    f_obs = build_field("dabsmc", "adaptive", tuple(sorted({**gains.options, "acceleration": "observer"}.items())),
-                        symmetric=symmetric)
-    st_obs = _setting(f_obs, gains, params, env, st.samples, st.starts, st.seed)
+    f_obs = models.field("dabsmc", "adaptive", {**gains.options, "acceleration": "observer"})
+    st_obs = models.setting(f_obs, gains, env, st.samples, st.starts, st.seed)
     verdicts += [decide(c, st_obs) for c in observer_claims_5134(f_obs, fhat)]
-    verdicts += _pressure_observer(params, env, st)
+    verdicts += _pressure_observer(models.plant, env, st)
     return verdicts, q_report
 
 
@@ -207,9 +236,15 @@ def _args(f):
     return y.k1, y.k2, y.k3, y.Gamma1, y.Gamma2, y.A2, y.M
 
 
-def _notes(config, params) -> list[str]:
-    """What the configuration changes in the argument, said next to the verdicts."""
+def _notes(config, models) -> list[str]:
+    """What the configuration and the models change in the argument, said next to the verdicts."""
+    params = models.design
     notes = []
+    if models.split:
+        differ = [n for n in Params.names() if getattr(models.plant, n) != getattr(params, n)]
+        notes.append("controller_params differ from the plant in " + ", ".join(differ) + ": the laws, b_hat, Q and "
+                     "the claims' printed sides use the design model, the field's truth the plant; identities that "
+                     "need the design model to be the plant are expected not to hold")
     width, v_smooth = config.get("deadband_width", 0.0), config.get("v_smooth", 0.0)
     if width > 0:
         notes.append(f"deadband_width = {width:g} V: the verdicts are for the design model, which has no valve "
@@ -296,8 +331,9 @@ def _pressure_observer(params, env, st):
 
 
 def _design_model(f, st, params, env):
-    """(5.18): the plant's P_L' equals p + b_hat A_v on the envelope; (5.17)-floor: where."""
-    plant = load_rate(f.S_dot_plant[0], f.S_dot_plant[1], f.sym)
+    """(5.18): the plant's P_L' equals p + b_hat A_v on the envelope; (5.17)-floor: where (for
+    the law's floor, ``params``: the design model)."""
+    plant = f.signals["P_L_dot_plant"]
     claim = Claim("(5.18)", "P_Delta' = p + b A_v with b_hat = b (the law's b equals the plant's)", plant,
                   f.signals["p"] + f.signals["N"],
                   correction="b_hat != b where the law's psi floor is active (see (5.17)-floor)")

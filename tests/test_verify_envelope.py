@@ -127,8 +127,11 @@ def test_verify_decides_on_the_file():
 
 
 def test_verify_refuses_what_it_cannot_decide():
-    with pytest.raises(VerifyError, match=r"^valve.flow_model: .*'iso6358' is not supported$"):
-        verify("smc", params=P.replace(flow_model="iso6358"))
+    iso = P.replace(flow_model="iso6358")
+    with pytest.raises(VerifyError, match=r"^params: valve.flow_model: .*'iso6358' is not supported$"):
+        verify("smc", params=iso)
+    with pytest.raises(VerifyError, match=r"^controller_params: valve.flow_model: .*'iso6358' is not supported$"):
+        verify("smc", controller_params=iso)
     with pytest.raises(BoxError, match="^box: x_p"):
         verify("smc", params=SMALL, box={"x_p": (-0.2, 0.2)})
 
@@ -185,3 +188,32 @@ def test_the_symmetric_field_is_the_two_area_field_at_equal_areas():
     assert fields[0].names == fields[1].names
     for a, b in zip(general, symmetric):
         np.testing.assert_array_equal(a, b)  # x + 0.0 kappa, 1.0 x and x/1.0: the same doubles
+
+
+# -- the design model of another file (controller_params) ---------------------------------------
+
+def test_controller_params_equal_to_the_plant_change_nothing():
+    a = verify("cascade", samples=300, starts=1)
+    b = verify("cascade", samples=300, starts=1, controller_params=Params.canonical())
+    assert a["claims"] == b["claims"] and a["laws"] == b["laws"] and a["notes"] == b["notes"] == []
+
+
+def test_a_design_model_off_the_plant_is_decided_as_such():
+    design = P.replace(M=2.1)  # the controller believes 2.1 kg, the plant has 1.91 kg
+    r = verify("dabsmc", samples=300, starts=1, controller_params=design)
+    assert r["notes"][0].startswith("controller_params differ from the plant in M:")
+    by_id = {c["id"]: c for c in r["claims"]}
+    # kinematic and design-only statements are unaffected; the ones through the plant's M are refuted
+    assert by_id["(5.130)-minors"]["verdict"] == "holds identically" and by_id["(6.13)"]["holds"]
+    for cid in ("(5.114)*", "(5.124)*", "(5.128)*"):
+        c = by_id[cid]
+        assert c["method"] == "counterexample", cid
+        lo, hi = c["counterexample"]["enclosure"]
+        assert lo > 0 or hi < 0
+    # Q is the design's: Q23 = -A2/(2 M_design) + k3 G2
+    g = r["gains"]
+    assert r["Q"][1][2] == pytest.approx(-P.A2 / (2 * 2.1) + g["k3"] * g["Gamma2"], rel=1e-12)
+    # the laws are re-derived on the design model alone, where they match the implementation
+    assert {law["id"]: law["matches"] for law in r["laws"]}["(5.127)-pneucas"]
+    # the envelope is the plant's
+    assert r["envelope"] == verify("dabsmc", samples=300, starts=1)["envelope"]

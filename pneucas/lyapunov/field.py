@@ -48,13 +48,17 @@ class Field:
         ``N`` the law's demanded ``b A_v`` and ``lam = A1/A2`` — ``P_L' = p + b A_v`` with
         ``b_hat = b`` (5.18), valid for expressions that read the pressures through the load
         pressure ``P_L = (P1 - P2) + kappa (P1 - P_atm)`` only (``P_Delta = P1 - P2`` for
-        ``A1 == A2``, where ``lam`` is exactly 1).
+        ``A1 == A2``, where ``lam`` is exactly 1); with a separate design model (``pc``) the
+        plant's own pressure rates.
     S_dot_plant : the physical rates (nozzle flow with ``A_v = N/b_hat``, floors and branches).
     names : names of the entries of ``S``.
-    sym : every named symbol (states, ``xd4``, gains by name, parameters by name).
-    p, g : parameter and gain symbol vectors (inputs of any Function built from the field).
-    signals : the law's diagnostics (``s``, ``e2``, ``F_f_hat`` ...), ``A_v``, ``N``, ``F_f``.
+    sym : every named symbol (states, ``xd4``, gains by name, the design model's parameters by
+        name: the plant's unless ``pc`` is given).
+    p, g : the plant's parameter and gain symbol vectors (inputs of any Function built from the field).
+    signals : the law's diagnostics (``s``, ``e2``, ``F_f_hat`` ...), ``A_v``, ``N``, ``F_f``,
+        ``p`` (the plant's (5.14) term), ``P_L_dot_plant`` (the plant's load-pressure rate).
     extra : symbols that are inputs but not states (``xd4``).
+    pc : the design model's parameter vector (the controller's file), or None when it is ``p``.
     """
 
     S: ca.SX
@@ -66,14 +70,19 @@ class Field:
     signals: dict
     extra: ca.SX
     S_dot_plant: ca.SX
+    pc: ca.SX | None = None
+
+    def inputs(self) -> list:
+        """``[S, extra, g, p]`` and ``pc`` if the design model has its own parameters."""
+        return [self.S, self.extra, self.g, self.p] + ([] if self.pc is None else [self.pc])
 
     def dt(self, expr):
         """Time derivative of ``expr`` along the design-model field (chain rule by CasADi)."""
         return ca.jtimes(expr, self.S, self.S_dot)
 
     def function(self, name: str, exprs: list) -> ca.Function:
-        """``(S, extra, g, p) -> exprs`` as a Function."""
-        return ca.Function(name, [self.S, self.extra, self.g, self.p], exprs, ["S", "extra", "g", "p"],
+        """``(S, extra, g, p[, pc]) -> exprs`` as a Function."""
+        return ca.Function(name, self.inputs(), exprs, ["S", "extra", "g", "p", "pc"][:len(self.inputs())],
                            [f"o{i}" for i in range(len(exprs))])
 
 
@@ -106,7 +115,7 @@ def design_pressure_rates(PL_dot, p):
 
 @functools.cache
 def build_field(controller: str, compensation: str, options: tuple = (), variant: str | None = None,
-                symmetric: bool = False) -> Field:
+                symmetric: bool = False, split: bool = False) -> Field:
     """The design-model closed loop of ``controller`` (see module docstring).
 
     ``options`` as sorted ``(name, value)`` pairs (``pneucas.gains.OPTIONS``); ``variant``
@@ -114,7 +123,14 @@ def build_field(controller: str, compensation: str, options: tuple = (), variant
     the expressions read one area symbol (``A2`` is ``A1``'s), so ``kappa = (A1 - A1)/A1`` and
     ``lam = A1/A1`` fold to 0 and 1 as the graph is built and every expression is the thesis's
     one-area expression, operation for operation (same tapes, degree bounds and enclosures as a
-    one-area model); the parameter vector keeps its ``A2`` entry, unused.
+    one-area model); the parameter vector keeps its ``A2`` entry, unused.  ``symmetric`` is about
+    the plant's vector ``p``.
+
+    ``split``: the law and its design model (``b_hat``, the nominal parameters, every parameter
+    the claims read through ``sym``) take a second parameter vector ``pc`` (the controller's
+    file), the plant keeps ``p``.  The design model's ``b_hat = b`` then no longer holds by
+    construction, so ``S_dot`` carries the plant's own pressure rates (static valve at the law's
+    ``A_v = N/b_hat``), as ``S_dot_plant`` does.
     """
     d = design(controller)
     opts = dict(options)
@@ -125,6 +141,7 @@ def build_field(controller: str, compensation: str, options: tuple = (), variant
     p, pn = symbolic()
     if symmetric:
         pn = SimpleNamespace(**{**vars(pn), "A2": pn.A1})
+    pc, cn = symbolic("c") if split else (None, pn)  # the design model's parameters
     g = ca.SX.sym("g", len(d.gains))
     gn = {n: g[i] for i, n in enumerate(d.gains)}
     plant = [ca.SX.sym(n) for n in PLANT]
@@ -135,17 +152,19 @@ def build_field(controller: str, compensation: str, options: tuple = (), variant
     # the true acceleration does not depend on A_v: get it once with A_v = 0
     P1d0, P2d0, a_true = plant_rates(P1, P2, v_p, x_p, z, 0.0, pn)[:3]
     m = Measurement(x_p, v_p, a_true, P1, P2, tuple(ref))
-    res = d.evaluate(m, dict(zip(states, xi)), SimpleNamespace(**gn), pn, compensation, opts)
-    _, b_plus, b_minus = pneumatic_terms(m, pn)
-    A_v = res.N / control_gain(res.N, b_plus, b_minus)  # b_hat = b (5.16)-(5.18)
+    res = d.evaluate(m, dict(zip(states, xi)), SimpleNamespace(**gn), cn, compensation, opts)
+    _, b_plus, b_minus = pneumatic_terms(m, cn)
+    A_v = res.N / control_gain(res.N, b_plus, b_minus)  # the law's b_hat (5.16)-(5.18)
     P1d, P2d, vd, xd_, zd, F_f = plant_rates(P1, P2, v_p, x_p, z, A_v, pn)
     S = ca.vertcat(*plant, *xi, *ref)
     rest = [vd, xd_, zd, *[res.state_rates[n] for n in states], *ref[1:], xd4]
     p_term = load_rate(P1d0, P2d0, pn)  # the plant's P_L' at A_v = 0: (5.14) with two areas
-    S_dot = ca.vertcat(*design_pressure_rates(p_term + res.N, pn), *rest)  # (5.18) with b_hat = b
+    pressures = (P1d, P2d) if split else design_pressure_rates(p_term + res.N, pn)  # (5.18) with b_hat = b
+    S_dot = ca.vertcat(*pressures, *rest)
     S_dot_plant = ca.vertcat(P1d, P2d, *rest)
     names = PLANT + states + REF
     sym = SimpleNamespace(**dict(zip(names, list(plant) + xi + ref)), xd4=xd4, **gn,
-                          **{n: getattr(pn, n) for n in vars(pn)})
-    signals = {**res.signals, "A_v": A_v, "N": res.N, "F_f": F_f, "a_true": a_true, "p": p_term}
-    return Field(S, S_dot, names, sym, p, g, signals, ca.vertcat(xd4), S_dot_plant)
+                          **{n: getattr(cn, n) for n in vars(cn)})
+    signals = {**res.signals, "A_v": A_v, "N": res.N, "F_f": F_f, "a_true": a_true, "p": p_term,
+               "P_L_dot_plant": load_rate(P1d, P2d, pn)}
+    return Field(S, S_dot, names, sym, p, g, signals, ca.vertcat(xd4), S_dot_plant, pc)
