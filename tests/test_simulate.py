@@ -207,8 +207,8 @@ def test_randomized_runs_stay_physical():
     hit_stop = 0
     for j, q in enumerate(params):
         x_v, P1, P2, v_p, x_p, z = X[:, j, :]
-        V1 = q.V01 + q.A * (q.L / 2 + x_p)
-        V2 = q.V02 + q.A * (q.L / 2 - x_p)
+        V1 = q.V01 + q.A1 * (q.L / 2 + x_p)
+        V2 = q.V02 + q.A2 * (q.L / 2 - x_p)
         assert V1.min() > 0 and V2.min() > 0, (j, V1.min(), V2.min())
         lo, hi = min(P1.min(), P2.min()), max(P1.max(), P2.max())
         assert lo >= q.P_atm / 2, (j, lo / q.P_atm, q, W[-N_SIG:, j])
