@@ -15,7 +15,7 @@
    instructions).  The target comparison ("shipped") is against the hand-written step that
    evaluates every nozzle (``-DHW_EXACT_FLOWS``), as the SPEC formula does.  Variants show
    where time goes: the hand-written step skipping a resting spool's nozzles (a shortcut that
-   is not bit-identical), the generated code with the signaling fmax/fmin comparisons of
+   is not bit-identical) or evaluating the SPEC's two powers per nozzle, the generated code with the signaling fmax/fmin comparisons of
    before issue 20 or with libm's fmax/fmin calls, both codes without the spool-at-rest fix
    (subnormal spool).  ``--callgrind`` adds each code's instructions per step (callgrind,
    libm included): repeatable where the clocks are not.
@@ -166,6 +166,7 @@ EXACT = "-DHW_EXACT_FLOWS"  # the hand-written step evaluates every nozzle, as t
 PLANT_VARIANTS = {
     "shipped": ("", (EXACT,)),
     "hand-written skipping a resting spool's nozzles": ("", ()),
+    "hand-written with the SPEC's two powers per nozzle": ("", (EXACT, "-DHW_SPEC_POWERS")),
     "generated with signaling fmax/fmin (before issue 20)": (SIGNALING_MINMAX, (EXACT,)),
     "no spool-at-rest fix in either (subnormal spool)": ("import pneucas.plant.valve as v; v.SPOOL_AT_REST = 0.0",
                                                          (EXACT, "-DHW_NO_SPOOL_REST")),

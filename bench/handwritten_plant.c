@@ -8,8 +8,8 @@
  *  - per RK4 stage one nozzle evaluation per chamber, and only the branch that applies: the
  *    switching rule (2.3) picks the two pressures, the flow direction picks upstream and
  *    downstream, then the nozzle is either choked (no power at all) or subsonic with one power,
- *    a = q^(1/r), since q^(2/r) - q^((r+1)/r) = a (a - q); the end stops are evaluated only
- *    beyond +-L/2;
+ *    a = q^(1/r), since q^(2/r) - q^((r+1)/r) = a (a - q) (-DHW_SPEC_POWERS: the SPEC's form
+ *    with two powers, as pneucas evaluates it); the end stops are evaluated only beyond +-L/2;
  *  - a spool at rest (|x_v| < 1e-200 m, see below) gives no flow, so the nozzles are skipped:
  *    the mass flow dropped is below 1e-198 kg/s, under the rounding of the other term of (2.21)
  *    unless |v_p| < 1e-179 m/s.  In the benchmark's scenario (6.2) the spool is at rest
@@ -36,6 +36,8 @@ void hw_plant_init(hw_plant *c, const double *p) {
   c->c_stop = p[25];
   c->P_cr = pow(2.0 / (r + 1.0), r / (r - 1.0));
   c->inv_r = 1.0 / r;
+  c->two_r = 2.0 / r;
+  c->r1_r = (r - 1.0) / r;
   c->choked = C_d / sqrt(T) * sqrt(r / R * pow(2.0 / (r + 1.0), (r + 1.0) / (r - 1.0)));
   c->subsonic = C_d / sqrt(T) * sqrt(2.0 * r / (R * (r - 1.0)));
 }
@@ -46,8 +48,13 @@ static double flux(const hw_plant *c, double P_u, double P_d) {
   if (P_u <= 0.0) return 0.0;
   q = P_d / P_u;
   if (q <= c->P_cr) return c->choked * P_u;
+#ifdef HW_SPEC_POWERS /* the SPEC's form, q^(2/r) - q^(2/r) q^((r-1)/r): two powers, as pneucas.plant.flow */
+  a = pow(q, c->two_r);
+  return c->subsonic * P_u * sqrt(a - a * pow(q, c->r1_r));
+#else
   a = pow(q, c->inv_r);
   return c->subsonic * P_u * sqrt(a * (a - q));
+#endif
 }
 
 /* Signed flux from side a to side b: psi(a, b) = -psi(b, a). */

@@ -9,6 +9,7 @@ typedef struct {
   double aRT, aA;                            /* alpha R T, alpha A: (2.21) */
   double sigma0, sigma1, sigma2, inv_v_s, F_C, dF, k_stop, c_stop;
   double P_cr, inv_r, choked, subsonic;      /* nozzle: critical ratio, 1/r, both coefficients */
+  double two_r, r1_r;                        /* 2/r, (r-1)/r: the exponents of -DHW_SPEC_POWERS */
 } hw_plant;
 
 /* p: the 32 values of pneucas.Params.vector(), in Params.names() order (LuGre friction). */
