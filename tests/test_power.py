@@ -58,24 +58,27 @@ def test_flow_into_a_non_positive_pressure_is_choked(P_a, P_b):
 
 # -- pressure observer (6.9) at alpha != r (mutant: r in place of alpha) ------------------------
 
-def _observer_rates(P1h, P2h, x_p, v_p, u, alpha):
-    """(6.9) by hand: design-model valve A_v = w sat(k_v u_e), flows of (2.3)-(2.7) at P_hat."""
-    q = ref.as_params(P)
+def _observer_rates(P1h, P2h, x_p, v_p, u, alpha, p=P):
+    """(6.9) by hand: design-model valve A_v = w sat(k_v u_e), flows of (2.3)-(2.7) at P_hat,
+    each chamber with its own piston area (V1' = A1 v_p, V2' = -A2 v_p)."""
+    q = ref.as_params(p)
     u_lim = min(max(u, -q.u_max), q.u_max)
     u_e = 0.0 if abs(u_lim) <= q.u_db else math.copysign(abs(u_lim) - q.u_db, u_lim)
     A_v = q.w * min(max(q.k_v * u_e, -q.x_v_max), q.x_v_max)
     m1, m2 = ref.chamber_flows(A_v, P1h, P2h, q)
-    V1, V2 = q.V01 + q.A * (q.L / 2 + x_p), q.V02 + q.A * (q.L / 2 - x_p)
-    return (alpha * q.R * q.T / V1 * m1 - alpha * P1h * q.A * v_p / V1,
-            alpha * q.R * q.T / V2 * m2 + alpha * P2h * q.A * v_p / V2)
+    V1, V2 = q.V01 + q.A1 * (q.L / 2 + x_p), q.V02 + q.A2 * (q.L / 2 - x_p)
+    return (alpha * q.R * q.T / V1 * m1 - alpha * P1h * q.A1 * v_p / V1,
+            alpha * q.R * q.T / V2 * m2 + alpha * P2h * q.A2 * v_p / V2)
 
 
+@pytest.mark.parametrize("areas", [None, (4.909e-4, 4.123e-4)])  # canonical, single-rod
 @pytest.mark.parametrize("alpha", [1.0, 1.2])
 @pytest.mark.parametrize("u", [3.0, -2.0, 0.3])  # charging 1, charging 2, inside the deadband
-def test_pressure_observer_rates_use_alpha(alpha, u):
+def test_pressure_observer_rates_use_alpha(alpha, u, areas):
+    p = P if areas is None else P.replace(A1=areas[0], A2=areas[1])
     P1h, P2h, x_p, v_p = 2.7e5, 3.4e5, 0.03, -0.12
-    got = [float(v) for v in pressure_observer_rates(P1h, P2h, x_p, v_p, u, P, alpha)]
-    np.testing.assert_allclose(got, _observer_rates(P1h, P2h, x_p, v_p, u, alpha), rtol=1e-12)
+    got = [float(v) for v in pressure_observer_rates(P1h, P2h, x_p, v_p, u, p, alpha)]
+    np.testing.assert_allclose(got, _observer_rates(P1h, P2h, x_p, v_p, u, alpha, p), rtol=1e-12)
 
 
 def test_closed_loop_observer_integrates_6_9_with_its_alpha():
