@@ -16,7 +16,7 @@ import pytest
 
 from pneucas.identify import DataError, FitError, IdentifyError, Options, design, identify, load_experiment
 from pneucas.identify.data import estimate_noise
-from pneucas.identify.experiments import DESIGNS, measure
+from pneucas.identify.experiments import DESIGNS, ExperimentError, measure, scales
 from pneucas.identify.fit import _initial_nodes
 from pneucas.identify.model import held_step, trajectory
 from pneucas.identify.report import steady_friction, write_report
@@ -120,6 +120,48 @@ def test_stribeck_design_sweeps_openings_beyond_the_deadband():
     levels = np.unique(np.round(np.abs(d.u[d.u != 0]) - P.u_db, 6))
     np.testing.assert_allclose(levels, [0.004, 0.008, 0.016, 0.032, 0.064, 0.128])
     assert design("stribeck", P.replace(u_db=0.3)).u.max() == pytest.approx(0.3 + 0.128)
+
+
+def _levels(d):
+    """The distinct positive plateau levels of a design, V."""
+    return np.unique(np.round(d.u[d.u > 0], 12))
+
+
+def test_designs_carry_to_another_valve_by_hand():
+    """u_db = 1 V, u_max = 10 V: the steps' amplitudes beyond the deadband scale by the headroom ratio
+    9/4.45 and their durations by its inverse; the stribeck openings beyond u_db stay (same flow, v_s)."""
+    valve = P.replace(u_db=1.0, u_max=10.0)
+    h = 9.0 / 4.45
+    assert scales(valve) == pytest.approx({"flow": 1, "headroom": h, "stroke": 1, "stribeck": 1, "breakaway": 1},
+                                          rel=1e-15)
+    steps = design("steps", valve)
+    np.testing.assert_allclose(_levels(steps), [1.0 + (a - 0.55) * h for a in (0.8, 1.2, 2.0, 3.0)], rtol=1e-11)
+    first = int(np.argmax(steps.u < 0))  # samples of the first (short) step
+    assert first == round(0.06 / h / 1e-3)
+    np.testing.assert_allclose(_levels(design("stribeck", valve)) - 1.0, [0.004, 0.008, 0.016, 0.032, 0.064, 0.128],
+                               rtol=1e-12)
+
+
+def test_designs_follow_flow_friction_and_stroke_by_hand():
+    # half the orifice width: half the speed per volt, so twice the opening for the same velocities
+    narrow = P.replace(w=P.w / 2)
+    assert scales(narrow)["flow"] == pytest.approx(0.5, rel=1e-15)
+    np.testing.assert_allclose(_levels(design("stribeck", narrow)) - P.u_db,
+                               2 * np.array([0.004, 0.008, 0.016, 0.032, 0.064, 0.128]), rtol=1e-12)
+    # twice the Stribeck velocity: twice the velocities, plateaus half as long (the same stroke use)
+    fast = P.replace(v_s=2 * P.v_s)
+    a, b = design("stribeck", P), design("stribeck", fast)
+    assert b.t[-1] == pytest.approx(0.3 * 12 + (a.t[-1] - 0.3 * 12) / 2, abs=1e-9)
+    # breakaway: twice F_S needs twice the pressure rate, twice the opening beyond the deadband
+    sticky = P.replace(F_S=2 * P.F_S)
+    assert scales(sticky)["breakaway"] == pytest.approx(2.0, rel=1e-15)
+    np.testing.assert_allclose(_levels(design("breakaway", sticky)) - P.u_db, [0.02, 0.04, 0.06], rtol=1e-12)
+
+
+def test_a_design_the_valve_cannot_give_is_refused():
+    with pytest.raises(ExperimentError, match=r"^experiment stribeck: this valve would need \|u\| = 5\.078 V, beyond "
+                                              r"u_max = 5\.0 V \(u_db = 4\.95 V\); the design cannot be carried to it$"):
+        design("stribeck", P.replace(u_db=4.95))
 
 
 def test_chirp_sweeps_frequency():
