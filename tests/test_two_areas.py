@@ -177,3 +177,29 @@ def test_initial_pressures_cases():
     assert initial_pressures(6e5, 1e5, 2e-4, 1e-4, P2_0=3e5)[0] == pytest.approx(2e5, rel=1e-15)
     with pytest.raises(ParameterError, match=r"^initial.P2_0: the force balance needs 900000.0 Pa, outside"):
         initial_pressures(6e5, 1e5, 2e-4, 1e-4, P1_0=5e5)
+
+
+def test_canonical_supply_with_two_areas_keeps_the_thesis_cap_pressure():
+    """Canonical P_s, P_atm: the cap side keeps the §6.1 305914.8 Pa, the rod side balances it;
+    a rod so thick that the balance would exceed P_s (lam = 2.5) puts the rod side at P_s."""
+    p = Params.from_dict({"cylinder": {"A1": 4.909e-4, "A2": 4.123e-4}})
+    assert p.P1_0 == 305914.8
+    assert p.P2_0 == pytest.approx(101971.6 + 4.909 / 4.123 * (305914.8 - 101971.6), rel=1e-14)
+    thick = Params.from_dict({"cylinder": {"A1": 5e-4, "A2": 2e-4}})
+    assert thick.P2_0 == P.P_s
+    assert thick.P1_0 == pytest.approx(101971.6 + (509851.1 - 101971.6) / 2.5, rel=1e-14)
+
+
+def test_save_writes_plain_descriptions(small, tmp_path):
+    """save: the user's values with units and what each field is, without the thesis's commentary."""
+    from pneucas.params import save
+
+    path = tmp_path / "mine.toml"
+    save(small, path)
+    text = path.read_text(encoding="utf-8")
+    for thesis_words in ("§", "Table", "printed", "assumed", "thesis", "22.6"):
+        assert thesis_words not in text, thesis_words
+    assert "A1 = 0.0004909  # m^2: piston area on the cap side (chamber 1)" in text
+    assert "A2 = 0.0004123  # m^2: piston area on the rod side (chamber 2)" in text
+    assert "\nA = " not in text
+    assert load(path) == small
