@@ -59,7 +59,7 @@ def _initializer(values) -> str:
 # comparison (FE_INVALID on a NaN operand), which gcc must keep apart from the quiet `y != y`
 # under its default -ftrapping-math (two compares and a branch per call); isgreaterequal and
 # isnan compare the same values without touching the exception flags, and gcc merges them:
-# the plant RK4 step takes 6-8 % less time (bench/README.md), bit for bit the same results.
+# the plant RK4 step takes about 5 % less time (bench/README.md), bit for bit the same results.
 _INLINE = {
     "casadi_real casadi_fmax(casadi_real x, casadi_real y) {": "  return (isgreaterequal(x, y) || isnan(y)) ? x : y;\n",
     "casadi_real casadi_fmin(casadi_real x, casadi_real y) {": "  return (islessequal(x, y) || isnan(y)) ? x : y;\n",
