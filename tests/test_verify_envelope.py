@@ -18,10 +18,10 @@ P = Params.canonical()
 SMALL = P.replace(P_s=701325.0, M=1.2, L=0.2, A=4.909e-4, V01=2e-6, V02=2e-6, w=0.0226 / 8, sigma0=1e5)
 
 
-def _hand_v(p):
+def _hand_v(p, P_atm=101971.6):
     # choked nozzle flux at P_s (SPEC §1), fully open orifice, volume at P_atm, smaller area
     psi = 0.7 * p.P_s / math.sqrt(300) * math.sqrt(1.4 / 287 * (2 / 2.4) ** 6)
-    return p.w * 1.25e-3 * psi * 287 * 300 / 101971.6 / p.A
+    return p.w * 1.25e-3 * psi * 287 * 300 / P_atm / min(p.A1, p.A2)
 
 
 def test_valve_velocity_by_hand_and_by_an_independent_maximisation():
@@ -35,12 +35,12 @@ def test_valve_velocity_by_hand_and_by_an_independent_maximisation():
                                bounds=(0.0, p.P_s), method="bounded", options={"xatol": 1.0})
         assert -best.fun == pytest.approx(v["m_dot_max"], rel=1e-12)
         # (2.21): at the bound the expanding chamber at P_atm with the largest inflow keeps its pressure ...
-        V = p.V01 + p.A * p.L / 2
-        rate = chamber.pressure_rate(p.P_atm, V, p.A * v["value"], v["m_dot_max"], p.alpha, p.R, p.T)
+        V = p.V01 + p.A1 * p.L / 2
+        rate = chamber.pressure_rate(p.P_atm, V, p.A1 * v["value"], v["m_dot_max"], p.alpha, p.R, p.T)
         assert abs(float(rate)) <= 1e-9 * p.alpha * p.P_atm * p.A * v["value"] / V
         # ... and 0.1 % faster its pressure falls at every pressure of the envelope
         Ps = np.linspace(p.P_atm, p.P_s, 101)
-        fast = np.array([float(chamber.pressure_rate(x, V, p.A * 1.001 * v["value"], v["m_dot_max"], p.alpha, p.R, p.T))
+        fast = np.array([float(chamber.pressure_rate(x, V, p.A1 * 1.001 * v["value"], v["m_dot_max"], p.alpha, p.R, p.T))
                          for x in Ps])
         assert (fast < 0).all()
 
@@ -144,8 +144,7 @@ SINGLE_ROD = SMALL.replace(A1=4.909e-4, A2=4.123e-4)  # bore 25 mm, rod 10 mm
 def test_single_rod_envelope_q_and_minors_follow_the_file():
     r = verify("dabsmc", params=SINGLE_ROD, samples=300, starts=1)
     v = r["envelope_bounds"]["v_p"]
-    assert v["A_min"] == 4.123e-4 and r["envelope"]["v_p"][1] == pytest.approx(_hand_v(SMALL) * 4.909e-4 / 4.123e-4,
-                                                                                 rel=1e-12)
+    assert v["A_min"] == 4.123e-4 and r["envelope"]["v_p"][1] == pytest.approx(_hand_v(SINGLE_ROD), rel=1e-12)
     # Q of (5.128) with the laws' area A2: -1/2 Hessian of -k1 e1^2 - k2 e2^2 + (A2/M) e2 e3 - k3 s^2 by hand
     g = r["gains"]
     k1, k2, k3, G1, G2, a = g["k1"], g["k2"], g["k3"], g["Gamma1"], g["Gamma2"], 4.123e-4 / 1.2
@@ -217,3 +216,19 @@ def test_a_design_model_off_the_plant_is_decided_as_such():
     assert {law["id"]: law["matches"] for law in r["laws"]}["(5.127)-pneucas"]
     # the envelope is the plant's
     assert r["envelope"] == verify("dabsmc", samples=300, starts=1)["envelope"]
+
+
+def test_the_shipped_small_cylinder_file():
+    from pathlib import Path
+
+    from pneucas.params import load
+
+    p = load(Path(__file__).parent / "data" / "small_cylinder.toml")
+    r = verify("backstepping", params=p, samples=300, starts=1)
+    env = r["envelope"]
+    assert env["P1"] == [101325.0, 701325.0] and env["x_p"] == [-0.1, 0.1]
+    assert env["v_p"][1] == pytest.approx(_hand_v(p, P_atm=101325.0), rel=1e-12)
+    assert env["v_p"][1] == pytest.approx(8.3377, rel=1e-4)  # 0.0040454 kg/s at 101325 Pa over 4.123e-4 m^2
+    assert env["z"][1] == pytest.approx(20.0 / 1e5, rel=1e-15)
+    by_id = {c["id"]: c for c in r["claims"]}
+    assert by_id["(5.71)"]["verdict"] == "holds identically" and by_id["(5.80)"]["verdict"] == "holds under assumption"
