@@ -4,9 +4,11 @@ certificates included, and the number of boxes each branch-and-bound proof took.
 Each run starts cold, as the CLI does: the symbolic fields and the cached controller-independent
 certificates ((6.13)-monotone, (5.17)-floor) are rebuilt.  Checks that every report gives each
 claim a method and that no claim holds without an identity or a certificate.  ``--quick``: SMC
-only, 200 points, 1 IPOPT start, 1 repeat.
+only, 200 points, 1 IPOPT start, 1 repeat.  ``--params FILE``: the plant (and design model) of a
+parameter file instead of the thesis's (its derived envelope), e.g. the single-rod
+``tests/data/small_cylinder.toml``.
 
-Run: python bench/bench_verify.py [--repeats 3] [--quick]
+Run: python bench/bench_verify.py [--repeats 3] [--quick] [--params P.toml]
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from pathlib import Path
 
 from pneucas.lyapunov import design_model, observer
 from pneucas.lyapunov.field import build_field
+from pneucas.params import load
 from pneucas.verify import verify
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -56,17 +59,20 @@ def main(argv=None) -> int:
     ap.add_argument("--points", type=int, default=4000, help="random envelope points proposing counterexamples")
     ap.add_argument("--starts", type=int, default=8, help="IPOPT starts proposing counterexamples")
     ap.add_argument("--quick", action="store_true", help="SMC only, 200 points, 1 start, 1 repeat (checks, not timing)")
+    ap.add_argument("--params", help="parameter file of the plant (default: the thesis's)")
     args = ap.parse_args(argv)
+    params = load(args.params) if args.params else None
     controllers = ("smc", "cascade", "backstepping", "dabsmc")
     if args.quick:
         controllers, args.points, args.starts, args.repeats = ("smc",), 200, 1, 1
     report = Report()
-    print(f"pneucas verify, {args.points} points, {args.starts} IPOPT starts, median of {args.repeats} run(s), "
-          f"cold start (symbolic build and certificates included); {load_average()}")
+    print(f"pneucas verify{' --params ' + args.params if args.params else ''}, {args.points} points, {args.starts} "
+          f"IPOPT starts, median of {args.repeats} run(s), cold start (symbolic build and certificates included); "
+          f"{load_average()}")
     for controller in controllers:
         def run():
             _cold()
-            return verify(controller, samples=args.points, starts=args.starts)
+            return verify(controller, samples=args.points, starts=args.starts, params=params)
 
         cpu, wall, result = medians(run, args.repeats)
         claims = result["claims"]
