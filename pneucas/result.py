@@ -11,7 +11,7 @@ import numpy as np
 
 from ._outputs import temporary_path
 
-__all__ = ["SimResult", "SimulationError", "atomic_write"]
+__all__ = ["SimResult", "SimulationError", "atomic_write", "measured"]
 
 
 class SimulationError(RuntimeError):
@@ -83,3 +83,36 @@ def atomic_write(path: str | Path, write, mode: str = "w") -> None:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def measured(res: SimResult, sensors) -> SimResult:
+    """What the rig ``sensors`` (:class:`pneucas.sensors.Sensors`) measures during the run ``res``
+    (open or closed loop): ``--record measured`` (SPEC §6).
+
+    Columns ``u, x_p`` and, when the rig has pressure transducers (``pressure = "measured"``),
+    ``P1, P2``: the layout :func:`pneucas.identify.data.load_experiment` reads (velocity is not
+    measured on a rig, so there is no ``v_p``).  One row per controller sample ``t = 0, K dt, ...``
+    (``K = sample_time/dt``): ``u`` is the command at the valve, held over the sample;
+    ``x_p`` the encoder's reading ``quantize(x_p + n_x)``; ``P_i + n_P`` the transducers'.  The
+    noise is the rig's, :meth:`~pneucas.sensors.Sensors.noise` for the run's ``t.size`` steps from
+    the rig's seed: for a closed loop run on ``sensors`` these are the very readings its controller
+    sampled.  In open loop with ``sine``/``dsine`` the input varies within a step while
+    identification holds it: replay a recorded command (``U.csv``) for an exact record.
+
+    Raises
+    ------
+    ValueError
+        ``res`` lacks a plant column, or the rig's sample time is not a multiple of the run's step.
+    """
+    dt = float(res.info.get("dt", res.t[1] - res.t[0]))
+    K = sensors.ratio(dt)
+    noise = dict(zip(sensors.noise_channels(), sensors.noise(res.t.size)))
+    rows = slice(0, None, K)
+    x_p = res["x_p"] + noise["x_p"] if "x_p" in noise else res["x_p"]
+    columns = {"u": res["u"], "x_p": sensors.quantize(x_p)}
+    if sensors.pressure == "measured":
+        columns |= {name: res[name] + noise[name] if name in noise else res[name] for name in ("P1", "P2")}
+    data = np.column_stack([c[rows] for c in columns.values()])
+    info = res.info | {"record": "measured", "rig": sensors.label, "dt": K * dt}
+    return SimResult(res.t[rows], tuple(columns), data, {c: res.units.get(c, "") for c in columns}, info)
+
