@@ -376,7 +376,7 @@ def controller_export(controller: str, gains: Gains, params: Params | None = Non
     cl = build_closed_loop(controller, trajectory, friction, compensation, observer, options, alpha, dt, sensors)
     x0 = cl.initial_state(plant_params, params, gains)[len(STATES):len(STATES) + len(ctrl.states)]
     defaults = {"xi0": x0, "g": gains.vector(), "p": params.vector(), "x0": plant_params.initial_state()}
-    info = dict(kind="controller", controller=controller, trajectory=trajectory, friction=friction,
+    info = dict(kind="controller", controller=controller, trajectory=str(trajectory), friction=friction,
                 compensation=compensation, observer=observer, options=dict(options), observer_alpha=alpha, dt=dt,
                 reference_input=reference_input, params_input=params_input, gains_label=gains.label,
                 measurements=list(ctrl.measured), states=list(ctrl.states), signals=list(ctrl.signals),
@@ -425,7 +425,7 @@ def closed_loop_export(controller: str, gains: Gains, params: Params | None = No
                "outputs": Entry(out, out_args, "Logged signals at a sample.")}
     defaults = {"X0": cl.initial_state(params, pc, gains), "p_plant": vals["p_plant"], "p_ctrl": vals["p_ctrl"],
                 "g": vals["g"]}
-    info = dict(kind="closed-loop", controller=controller, trajectory=trajectory, friction=friction,
+    info = dict(kind="closed-loop", controller=controller, trajectory=str(trajectory), friction=friction,
                 flow_model=params.flow_model,
                 compensation=compensation, observer=observer, options=dict(gains.options), observer_alpha=alpha,
                 dt=dt, params_input=params_input, gains_label=gains.label, states=list(cl.states),
