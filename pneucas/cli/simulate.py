@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from .._outputs import Outputs
 from .common import UsageError, check_steps, integer, load_params, load_sensors, positive_float
 
@@ -20,14 +22,18 @@ def add(sub) -> None:
     sim.add_argument("--params", help="parameter TOML file (default: canonical)")
     sim.add_argument("--controller-params", help="the controller's model, TOML (default: --params)")
     mode = sim.add_mutually_exclusive_group(required=True)
-    mode.add_argument("--input", choices=sorted(INPUTS), help="open-loop input (6.1)/(6.2)")
+    mode.add_argument("--input", metavar="{" + ",".join(sorted(INPUTS)) + ",U.csv}",
+                      help="open-loop input (6.1)/(6.2), or a recorded command U.csv (columns t, u; held between rows)")
     mode.add_argument("--controller", choices=sorted(DESIGNS), help="closed loop with this controller")
-    sim.add_argument("--trajectory", choices=REFERENCES, help="reference (6.6) or (6.3), with --controller")
+    sim.add_argument("--trajectory", metavar="{" + ",".join(REFERENCES) + ",REF.toml,REF.csv}",
+                     help="reference (6.6) or (6.3) in the thesis's metres, or the user's REF.toml / REF.csv "
+                     "(docs/own-actuator.md), with --controller")
     sim.add_argument("--gains", help="gain TOML file (default: the thesis set of Table 6.3)")
     sim.add_argument("--compensation", choices=("none", "model", "adaptive"), help="friction compensation (default none)")
     sim.add_argument("--observer", choices=OBSERVERS, help="pressure observer (6.9) replacing P1, P2 (default none)")
     sim.add_argument("--friction", choices=sorted(FRICTION_MODELS), default="lugre")
-    sim.add_argument("--duration", type=positive_float, default=20.0, help="s (default 20)")
+    sim.add_argument("--duration", type=positive_float,
+                     help="s (default 20; with --input U.csv the file's last t)")
     sim.add_argument("--dt", type=positive_float, default=1e-3, help="RK4 step, s (default 1e-3)")
     sim.add_argument("--substeps", type=integer(1, MAX_SUBSTEPS), default=1,
                      help=f"RK4 sub-steps per dt, at most {MAX_SUBSTEPS} (default 1)")
@@ -45,10 +51,18 @@ def run(args) -> None:
     from ..plotting import OPEN_LOOP_PANELS, closed_loop_panels, plot_panels, save_figure
     from ..simulate import simulate_closed_loop, simulate_open_loop
 
-    outs = Outputs(inputs=[args.params, args.gains, args.controller_params, args.sensors])
+    from ..runcheck import judge
+
+    outs = Outputs(inputs=[args.params, args.gains, args.controller_params, args.sensors, args.trajectory, args.input])
     out, plot = outs.file("--out", args.out), outs.file("--plot", args.plot)
-    check_steps(args)
     params = load_params(args.params)
+    if args.input is not None:
+        args.input = _input(args.input)
+        if args.duration is None:
+            args.duration = args.input.end if not isinstance(args.input, str) else 20.0
+    elif args.duration is None:
+        args.duration = 20.0
+    check_steps(args)
     if args.input is not None:
         for flag in ("trajectory", "gains", "compensation", "observer", "sensors", "controller_params"):
             if getattr(args, flag) is not None:
@@ -59,11 +73,12 @@ def run(args) -> None:
         title = f"open loop: {args.input} input, friction {args.friction}"
     else:
         if args.trajectory is None:
-            raise UsageError("--controller needs --trajectory {ramp,dsine}")
+            raise UsageError("--controller needs --trajectory {ramp,dsine,REF.toml,REF.csv}")
+        trajectory = _trajectory(args.trajectory)
         if args.substeps != 1:
             raise UsageError("--substeps applies to open-loop runs only")
         gains = load_gains(args.gains, args.controller) if args.gains else shipped(args.controller)
-        res = simulate_closed_loop(args.controller, args.trajectory, gains, params, args.friction,
+        res = simulate_closed_loop(args.controller, trajectory, gains, params, args.friction,
                                    args.compensation or "none", args.observer or "none", args.duration, args.dt,
                                    controller_params=load_params(args.controller_params or args.params),
                                    backend=args.backend, sensors=load_sensors(args.sensors))
@@ -74,3 +89,35 @@ def run(args) -> None:
         outs.stage(out, res.to_csv)
         outs.stage(plot, lambda path: save_figure(plot_panels(res, panels, title), path))
     print(f"wrote {out} ({res.t.size} rows)" + (f" and {plot}" if plot else ""))
+    print(judge(res, params).summary())
+
+
+def _trajectory(value: str):
+    """A shipped reference name, or the user's REF.toml / REF.csv (:func:`pneucas.references.load_reference`)."""
+    from ..references import REFERENCES, load_reference
+
+    if value in REFERENCES:
+        return value
+    if Path(value).suffix.lower() in (".toml", ".csv"):
+        return load_reference(value)  # names the file and what is wrong with it
+    raise UsageError(f"--trajectory: {value!r} is neither a shipped reference ({', '.join(REFERENCES)}) nor a "
+                     f"REF.toml / REF.csv file{_nearest(value, REFERENCES)}")
+
+
+def _input(value: str):
+    """A shipped open-loop input name, or a recorded command U.csv (:func:`pneucas.inputs.load_input`)."""
+    from ..inputs import INPUTS, load_input
+
+    if value in INPUTS:
+        return value
+    if Path(value).suffix.lower() == ".csv":
+        return load_input(value)  # names the file and what is wrong with it
+    raise UsageError(f"--input: {value!r} is neither a shipped input ({', '.join(sorted(INPUTS))}) nor a U.csv "
+                     f"file{_nearest(value, INPUTS)}")
+
+
+def _nearest(value: str, names) -> str:
+    import difflib
+
+    close = difflib.get_close_matches(value, list(names), n=2)
+    return f" (did you mean {' or '.join(close)}?)" if close else ""
