@@ -217,3 +217,15 @@ def test_simulate_closed_loop_refuses_a_reference_off_the_stroke_or_too_short():
         simulate_closed_loop("smc", short, compensation="model", duration=1.0)
     res = simulate_closed_loop("smc", short, compensation="model", duration=0.5)
     assert res.info["trajectory"] is short and np.all(res.x_d == 0)
+
+
+def test_a_csv_reference_runs_the_same_compiled_and_in_the_vm():
+    """The spline nodes code-generate: the compiled closed loop (generated C) equals the VM's."""
+    from pneucas.simulate import simulate_closed_loop
+
+    t = np.linspace(0, 2, 201)
+    ref = samples_reference(t, 0.03 * np.sin(2 * t) ** 2, "wave")
+    runs = [simulate_closed_loop("backstepping", ref, compensation="model", duration=2.0, backend=b)
+            for b in ("vm", "compiled")]
+    np.testing.assert_array_equal(runs[0].data, runs[1].data)
+    np.testing.assert_allclose(runs[0].x_d, 0.03 * np.sin(2 * runs[0].t) ** 2, rtol=0, atol=2e-8)
