@@ -19,7 +19,7 @@ def add(sub) -> None:
                      help="held-out parameter draws in the report; 0: nominal-plant cases only (default 100)")
     tun.add_argument("--best-so-far", action="store_true", help="on failure or Ctrl-C keep the best feasible iterate")
     tun.add_argument("--controller-params", help="the controller's (nominal) model, TOML; scenarios perturb the plant "
-                     "around it (default: canonical)")
+                     "around it (default: the spec's controller_model, else canonical; must equal the spec's if both)")
     tun.set_defaults(run=run)
 
 
@@ -28,15 +28,16 @@ def run(args) -> None:
     from ..tuning.engine import TuningInterrupted, tune
     from ..tuning.spec import load_spec
 
-    outs = Outputs(inputs=[args.spec])
-    out = outs.file("--out", args.out)
     if args.report is not None and Path(args.report).is_file():
         raise UsageError(f"--report: {args.report!r} is a file, expected a folder")
     if args.draws is not None and args.report is None:
         raise UsageError("--draws needs --report (the draws are the report's held-out validation)")
+    spec = load_spec(args.spec, load_params(args.controller_params) if args.controller_params else None)
+    # every file the command reads, the spec's own (plant, controller model, base gains, references ...) included
+    outs = Outputs(inputs=[args.spec, args.controller_params, *spec.inputs])
+    out = outs.file("--out", args.out)
     report = [outs.file("--report", Path(args.report) / name, make_folder=True)
               for name in ("report.md", "before_after.png")] if args.report is not None else None
-    spec = load_spec(args.spec, load_params(args.controller_params))
     print(f"tuning {spec.controller} ({', '.join(spec.bounds)}) on {', '.join(spec.references)}, "
           f"{len(spec.scenarios)} scenario(s), horizon {spec.horizon} s", flush=True)
     result = tune(spec, progress=lambda line: print(line, flush=True), best_so_far=args.best_so_far)
