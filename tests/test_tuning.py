@@ -336,6 +336,9 @@ BAD_SPECS = [
     ("scale-nan", _edit("[10.0, 5000.0]", "{scale = [nan, 10.0]}"), "tune.k3.scale[0]"),
     ("scale-unknown-key", _edit("[10.0, 5000.0]", "{factor = [0.1, 10.0]}"), "tune.k3.factor"),
     ("scale-missing", _edit("[10.0, 5000.0]", "{}"), "tune.k3"),
+    ("reference-file-missing", _edit('["ramp"]', '["nosuch.toml"]'), "references[0]: "),
+    ("reference-file-not-a-reference", _edit('["ramp"]', '["ramp", "bad.toml"]'), "references[1]: "),  # the spec
+    ("reference-neither-name-nor-file", _edit('["ramp"]', '["ramp.txt"]'), "references[0]"),
 ]
 SUBPROCESS_CASES = ("unknown-controller", "lower-above-upper", "toml-syntax-error", "missing-file")
 

@@ -18,6 +18,7 @@ import pytest
 from pneucas.gains import save_gains, shipped
 from pneucas.params import Params, load
 from pneucas.simulate import simulate_closed_loop
+from pneucas.tuning import engine
 from pneucas.tuning.engine import build_problem, exact_cost
 from pneucas.tuning.spec import SpecError, load_spec
 
@@ -156,3 +157,77 @@ def test_the_tuning_cost_follows_the_plant_flow_model(tmp_path):
     assert j_iso == pytest.approx(_hand_cost(iso, iso.plant_nominal, Params.canonical()), rel=1e-12)
     p = build_problem(iso, "vm")
     assert float(p.exact(p.theta0)) == pytest.approx(j_iso, rel=1e-12)
+
+
+# -- a result that diverges is never written as tuned ---------------------------------------------
+
+SMALL = Path(__file__).parent / "data" / "small_cylinder.toml"
+DIVERGING = """\
+controller = "dabsmc"
+compensation = "adaptive"
+base_gains = "thesis"
+plant = "{plant}"
+references = ["ramp_half.toml"]
+horizon = 1.0
+[tune]
+k1 = {{scale = [0.1, 10.0]}}
+eta = {{scale = [0.01, 100.0]}}
+[solver]
+max_iter = 2
+"""
+
+
+def _diverging(folder: Path, sigma0: str = "") -> Path:
+    """The thesis DAB-SMC set on the issue's small cylinder (its F_hat runs away within 0.2-0.7 s),
+    on the thesis ramp scaled to 50 mm; ``sigma0`` replaces the file's 1e5 N/m."""
+    text = SMALL.read_text(encoding="utf-8")
+    if sigma0:
+        text = text.replace("sigma0 = 1e5 ", f"sigma0 = {sigma0} ")
+    (folder / "small.toml").write_text(text, encoding="utf-8")
+    (folder / "ramp_half.toml").write_text('kind = "ramp"\namplitude = 0.05\n', encoding="utf-8")
+    path = folder / "spec.toml"
+    path.write_text(DIVERGING.format(plant="small.toml"), encoding="utf-8")
+    return path
+
+
+def test_a_result_that_diverges_is_refused_naming_the_run(tmp_path):
+    """At sigma0 = 1e5 N/m the smoothed loop is not finite at the start (IPOPT cannot run: said,
+    not an IPOPT failure), the result is the start, and the start diverges: refused."""
+    spec = load_spec(_diverging(tmp_path))
+    assert spec.inputs == (tmp_path / "small.toml", tmp_path / "ramp_half.toml")
+    assert spec.bounds["k1"] == (0.1 * spec.base.values["k1"], 10.0 * spec.base.values["k1"])
+    lines = []
+    with pytest.raises(engine.TuningError) as info:
+        engine.tune(spec, lines.append, backend="vm")
+    message = str(info.value)
+    assert "\n" not in message and "on reference ramp_half, scenario 'nominal', it diverges: " in message, message
+    assert "DIVERGED (|F_f_hat| exceeds the cylinder's largest force" in message and "no gains written" in message
+    assert any(engine.NO_SMOOTHED in ln and "IPOPT cannot run at this width" in ln for ln in lines), lines
+    res = engine.tune(spec, backend="vm", best_so_far=True)
+    assert not res.success and res.gains.label.startswith(f"pneucas tune {spec.source} (best so far, NOT tuned: on "
+                                                          "reference ramp_half")
+    assert res.gains.values == pytest.approx(spec.base.values, rel=1e-14)  # nothing was tried: the start (exp(log g))
+    ((ref, name, check),) = res.checks
+    assert (ref, name) == ("ramp_half", "nominal") and check.diverged and not check.ok
+
+
+def test_a_lower_cost_that_diverges_is_still_refused(tmp_path):
+    """At sigma0 = 4500 N/m IPOPT runs and lowers the exact cost 4-fold in its first iteration,
+    but F_hat still runs away at the best point: the lower cost does not make it a tuned set."""
+    spec = load_spec(_diverging(tmp_path, sigma0="4500.0"))
+    res = engine.tune(spec, backend="vm", best_so_far=True)
+    assert res.improved and res.exact_final < res.exact_start / 2 and res.iterations == 2
+    assert not res.success and "NOT tuned: on reference ramp_half, scenario 'nominal', it diverges" in res.gains.label
+    assert res.checks[0][2].diverged.startswith("|F_f_hat| exceeds")
+
+
+
+def test_a_reference_outside_the_plant_stroke_is_refused(tmp_path):
+    """The thesis ramp's 0.1 m plateau is the end stop of the small cylinder's 200 mm stroke."""
+    (tmp_path / "small.toml").write_text(SMALL.read_text(encoding="utf-8"), encoding="utf-8")
+    path = _spec(tmp_path, 'plant = "small.toml"\n')
+    with pytest.raises(SpecError) as info:
+        load_spec(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}: references[0]: trajectory ramp: x_d reaches 0.1 m, outside +-(L/2 - margin)")
+    assert message.endswith("(scenario 'nominal')") and "\n" not in message

@@ -32,8 +32,9 @@ IPOPT iterate is evaluated too and the best exact point is the result; IPOPT sto
 ``patience`` iterations without a new exact best (by 1 %); while the exact cost is not below the
 start's, IPOPT continues at the smaller widths of ``homotopy``; Nelder-Mead then polishes on
 the exact plant (``polish`` evaluations, start simplex ``polish_step``), the whole search when
-no width gave a finite gradient.  A set whose exact cost is not below the start's is never
-returned as tuned.
+no width gave a finite gradient.  A set whose exact cost is not below the start's, or that
+diverges or touches an end stop in any run (:func:`judge_runs`, :mod:`pneucas.runcheck`), is
+never returned as tuned.
 
 Ctrl-C.  CasADi swallows exceptions raised inside callbacks (IPOPT then ends with
 "NonIpopt_Exception_Thrown"), so while IPOPT runs SIGINT only sets a flag, read by the
@@ -65,16 +66,19 @@ from .._ipopt import IterationCallback
 from ..closedloop import build_closed_loop
 from ..gains import Gains
 from ..lyapunov.sylvester import sylvester
+from ..result import SimResult
+from ..runcheck import RunCheck, judge
 from .compiled import cost_of, run_costs
 from .smooth import argument_scales
 from .spec import SpecError, TuningSpec
 
 __all__ = ["TuningResult", "TuningError", "TuningInterrupted", "Minimum", "Problem", "minimize", "tune", "build_problem",
-           "cost_function", "exact_cost", "run_cost"]
+           "cost_function", "exact_cost", "run_cost", "judge_runs"]
 
 
 class TuningError(RuntimeError):
-    """IPOPT failed, or the exact-plant cost of the result is not below the start's."""
+    """IPOPT failed, the exact-plant cost of the result is not below the start's, or the result
+    diverges or rides an end stop in a run (:func:`judge_runs`)."""
 
 
 @dataclass(frozen=True)
@@ -84,7 +88,8 @@ class TuningResult:
     ``gains``: the tuned set (start values where not tuned); ``status``: IPOPT's return status;
     ``cost_start``/``cost_final``: smoothed cost (absolute, not normalized) at the start and end;
     ``exact_start``/``exact_final``: the same cost on the exact plant; ``history``: one
-    ``(iteration, cost, constraint violation, elapsed s)`` per IPOPT iteration.
+    ``(iteration, cost, constraint violation, elapsed s)`` per IPOPT iteration; ``checks``: the
+    result judged on every run (:func:`judge_runs`; empty when interrupted).
     """
 
     gains: Gains
@@ -105,6 +110,7 @@ class TuningResult:
     compile_time: float = 0.0
     improved: bool = True
     interrupted: str = ""
+    checks: tuple = ()
 
 
 def _runs(spec: TuningSpec):
@@ -124,29 +130,48 @@ def run_cost(e, u, w: dict, dt: float):
     return cost_of(e, u, [w["e"], w["u"], w["du"]], dt, n)
 
 
-def exact_cost(spec: TuningSpec, gains: Gains) -> float:
-    """The spec's cost for ``gains`` on the exact (non-smoothed) plant; ``inf`` if a run fails.
-
-    Evaluated run by run on the CasADi VM through :meth:`ClosedLoop.horizon` (a second method:
-    independent of the generated cost Functions of :mod:`pneucas.tuning.compiled`).
-    """
+def _exact_runs(spec: TuningSpec, gains: Gains):
+    """Every run of the spec on the exact plant, run by run on the CasADi VM through
+    :meth:`ClosedLoop.horizon`: yields ``(reference, scenario, plant, loop, X, Y)`` (states and
+    logged signals at the samples ``0..n``)."""
     nominal, loops, plants = _runs(spec)
     n = int(round(spec.horizon / spec.dt))
-    total = []
-    for cl in loops.values():
+    for ref, cl in loops.items():
         H = cl.horizon(n)
         T = cl.step_inputs(np.arange(n + 1) * spec.dt)
-        i_e, i_u = cl.signals.index("e"), cl.signals.index("u")
-        for pp in plants:
+        for sc, pp in zip(spec.scenarios, plants):
             w = (pp.vector(), nominal.vector(), gains.vector())
             x0 = cl.initial_state(pp, nominal, gains)
             X = np.hstack([x0[:, None], np.asarray(H(x0, T[:, :-1], *w))])
-            Y = np.asarray(cl.outputs.map(n + 1)(X, T, *w))
-            if not np.all(np.isfinite(Y[[i_e, i_u]])):
-                return float("inf")
-            k0 = spec.first_costed
-            total.append(float(run_cost(ca.DM(Y[None, i_e, k0:]), ca.DM(Y[None, i_u, k0:]), spec.weights, spec.dt)))
+            yield ref, sc, pp, cl, X, np.asarray(cl.outputs.map(n + 1)(X, T, *w))
+
+
+def exact_cost(spec: TuningSpec, gains: Gains) -> float:
+    """The spec's cost for ``gains`` on the exact (non-smoothed) plant; ``inf`` if a run fails.
+
+    Evaluated run by run on the CasADi VM (:func:`_exact_runs`: a second method, independent of
+    the generated cost Functions of :mod:`pneucas.tuning.compiled`).
+    """
+    total = []
+    for _, _, _, cl, _, Y in _exact_runs(spec, gains):
+        i_e, i_u = cl.signals.index("e"), cl.signals.index("u")
+        if not np.all(np.isfinite(Y[[i_e, i_u]])):
+            return float("inf")
+        k0 = spec.first_costed
+        total.append(float(run_cost(ca.DM(Y[None, i_e, k0:]), ca.DM(Y[None, i_u, k0:]), spec.weights, spec.dt)))
     return float(np.mean(total))
+
+
+def judge_runs(spec: TuningSpec, gains: Gains) -> list[tuple[str, str, RunCheck]]:
+    """``(reference, scenario name, check)`` of ``gains`` on every run of the spec: the exact
+    plant over the spec's horizon, judged by :func:`pneucas.runcheck.judge` against that run's
+    plant, errors and the last quarter from ``settle`` on."""
+    out = []
+    t = np.arange(int(round(spec.horizon / spec.dt)) + 1) * spec.dt
+    for ref, sc, pp, cl, X, Y in _exact_runs(spec, gains):
+        res = SimResult(t, cl.states + cl.signals, np.vstack([X, Y]).T)
+        out.append((str(ref), sc.get("name", ""), judge(res, pp, settle=spec.settle)))
+    return out
 
 
 @dataclass(frozen=True)
@@ -246,7 +271,7 @@ def build_problem(spec: TuningSpec, backend: str | None = None) -> Problem:
     con = None
     if spec.controller == "dabsmc":
         gv = dict(zip(base.values, ca.vertsplit(g_vec)))
-        _, m = sylvester("derived")(gv["k1"], gv["k2"], gv["k3"], gv["Gamma1"], gv["Gamma2"], nominal.A, nominal.M)
+        _, m = sylvester("derived")(gv["k1"], gv["k2"], gv["k3"], gv["Gamma1"], gv["Gamma2"], nominal.A2, nominal.M)
         k1, k2, k3 = gv["k1"], gv["k2"], gv["k3"]
         normalized = ca.vertcat(m[0] / k1, m[1] / (k1 * k2), m[2] / (k1 * k2 * k3))
         con = ca.Function("sylvester_normalized", [theta], [normalized], ["theta"], ["minors"])
@@ -496,12 +521,20 @@ def tune(spec: TuningSpec, progress: Callable[[str], None] = lambda s: None, bes
     widths of ``smoothing.homotopy``; finally Nelder-Mead polishes on the exact plant
     (``solver.polish`` evaluations).  A width where IPOPT stops before its first step because
     the smoothed cost's gradient at its start point is not finite is recorded as
-    :data:`NO_GRADIENT` (said in ``progress``) and does not count as an IPOPT failure; when every
-    width is, the polish alone is the result, labelled "IPOPT made no step".
+    :data:`NO_GRADIENT` (said in ``progress``) and does not count as an IPOPT failure, nor does a
+    width whose smoothed cost at the start is not finite (:data:`NO_SMOOTHED`: IPOPT is not
+    called); when every width is one of these, the polish alone is the result, labelled "IPOPT
+    made no step".
 
-    Raises :class:`TuningError` when IPOPT fails or the exact-plant cost of the result is not
-    below the start's, :class:`TuningInterrupted` on Ctrl-C; with ``best_so_far`` these return
-    the best point instead, labelled as such (``result.interrupted``, ``result.improved``).
+    The result is judged on every run of the spec (:func:`judge_runs`: the exact plant over the
+    horizon, ``result.checks``).
+
+    Raises :class:`TuningError` when the result diverges or touches an end stop in any run (the
+    message names the first such reference and scenario and says what happened), IPOPT fails or
+    the exact-plant cost of the result is not below the start's, :class:`TuningInterrupted` on
+    Ctrl-C; with ``best_so_far`` these return the best point instead, labelled as such in
+    ``result.gains.label`` ("NOT tuned: ..."; ``result.success`` False, ``result.interrupted``,
+    ``result.improved``).
     """
     t0 = time.perf_counter()
     search, stages, m, polish_evals = None, [], None, 0
@@ -514,8 +547,16 @@ def tune(spec: TuningSpec, progress: Callable[[str], None] = lambda s: None, bes
         x = problem.theta0
         for delta in (spec.delta, *spec.homotopy):
             J = _at_width(problem, delta)
-            ratio0 = float(J(x)) / search.exact(x, search.best[2])
+            smoothed0, exact0 = float(J(x)), search.exact(x, search.best[2])
+            ratio0 = smoothed0 / exact0
             progress(f"IPOPT at smoothing width delta = {delta:g}: smoothed/exact cost at its start {ratio0:.3f}")
+            if not np.isfinite(smoothed0):  # the surrogate loop left the physical domain: IPOPT cannot start
+                progress(f"delta = {delta:g}: {NO_SMOOTHED} ({smoothed0!r}; the exact-plant cost there is {exact0:.6e}): "
+                         "the smoothed closed loop leaves the physical domain over the horizon; IPOPT cannot run at "
+                         "this width")
+                stages.append({"delta": delta, "status": NO_SMOOTHED, "iterations": 0, "ratio_start": ratio0,
+                               "ratio_end": ratio0, "best_exact": search.best[1]})
+                continue
             trial = minimize(J, x, problem.lbx, problem.ubx, problem.constraints, spec.sylvester_margin, spec.max_iter,
                              spec.ipopt, progress, search.monitor(f"delta {delta:g}", spec.patience))
             stopped_at_once = trial.status == "Invalid_Number_Detected" and not trial.iterations
@@ -558,6 +599,9 @@ def tune(spec: TuningSpec, progress: Callable[[str], None] = lambda s: None, bes
 NO_GRADIENT = "the smoothed cost's gradient at the start point is not finite"
 """Stage status when IPOPT stopped at once with Invalid_Number_Detected because of it."""
 
+NO_SMOOTHED = "the smoothed cost at the start point is not finite"
+"""Stage status when the smoothed (surrogate) loop fails at the start: IPOPT is not called."""
+
 
 def _non_finite_gradient(J: ca.Function, x) -> int:
     """How many components of ``J``'s gradient at ``x`` are not finite."""
@@ -578,11 +622,20 @@ def _result(spec, search: _Search, m: Minimum | None, stages, polish_evals, t0, 
     exact_start = float(p.exact(p.theta0))
     status = "Interrupted" if interrupted else (m.status if m is not None else "not run")
     improved = exact_final < exact_start
-    skipped = bool(stages) and all(st["status"] == NO_GRADIENT for st in stages)  # IPOPT made no step anywhere
+    skips = {st["status"] for st in stages}
+    skipped = bool(stages) and skips <= {NO_GRADIENT, NO_SMOOTHED}  # IPOPT made no step anywhere
     converged = skipped or (m is not None and m.success)
     if skipped:
-        status = f"made no step ({NO_GRADIENT} at every width)"
+        status = f"made no step ({' or '.join(sorted(skips))} at every width)"
+    checks = () if interrupted else tuple(judge_runs(spec, _gains(spec, theta, "")))
+    failed = next(((ref, name, c) for ref, name, c in checks if not c.ok), None)
+    failure = "" if failed is None else (f"on reference {failed[0]}, scenario {failed[1]!r}, it "
+                                         f"{'diverges' if failed[2].diverged else 'touches an end stop'}: "
+                                         f"{failed[2].summary()}")
     if not interrupted and not best_so_far:
+        if failure:
+            raise TuningError(f"the best point is not a usable set: {failure}; no gains written (--best-so-far writes "
+                              "it, labelled as not tuned)")
         if not converged:
             raise TuningError(f"IPOPT did not converge ({status}); rerun with --best-so-far to keep the best iterate")
         if not improved:
@@ -592,6 +645,8 @@ def _result(spec, search: _Search, m: Minimum | None, stages, polish_evals, t0, 
                               f"(--best-so-far writes the best point, labelled as not tuned)")
     if interrupted:
         label = f"INTERRUPTED (Ctrl-C {interrupted.split(';')[0]}), best so far, not a tuned set"
+    elif failure:
+        label = f"best so far, NOT tuned: {failure}"
     elif not improved:
         label = "best so far, NOT tuned: its exact-plant cost is not below the start's"
     elif not converged:
@@ -599,12 +654,12 @@ def _result(spec, search: _Search, m: Minimum | None, stages, polish_evals, t0, 
     else:
         label = f"IPOPT {status}" if skipped else f"IPOPT: {status}"
     gains = _gains(spec, theta, f"{label}; best point: {where}")
-    return TuningResult(gains, status, converged and improved and not interrupted, search.iterations,
+    return TuningResult(gains, status, converged and improved and not interrupted and not failure, search.iterations,
                         float(p.smoothed(p.theta0, spec.delta)), float(p.smoothed(theta, spec.delta)), exact_start,
                         exact_final, time.perf_counter() - t0, m.history if m is not None else [],
                         stages=stages, polish_evaluations=polish_evals, exact_evaluations=search.evaluations,
                         compiled=p.compiled, generate_time=p.generate_time, compile_time=p.compile_time,
-                        improved=improved, interrupted=interrupted)
+                        improved=improved, interrupted=interrupted, checks=checks)
 
 
 def _gains(spec: TuningSpec, x, label) -> Gains:

@@ -3,7 +3,9 @@
 Cases, each simulated over the full 20 s on the exact plant with the spec's sensors, the
 controller keeping its nominal model (only the plant is perturbed):
 
-- every reference on the nominal plant (the references not tuned on are held out);
+- every reference on the nominal plant (the shipped references not tuned on are held out, those
+  that fit the plant's stroke: :func:`pneucas.references.check_within_stroke`; the report names
+  the ones left out);
 - every reference with the plant's friction (all of sigma0, sigma1, sigma2, F_S, F_C) 30, 40
   and 50 % below and above the spec's plant (:attr:`TuningSpec.plant_nominal`: its ``plant``
   file, else the controller's model; held out, unless the spec tunes on that plant and
@@ -26,13 +28,13 @@ import numpy as np
 
 from ..gains import Gains
 from ..params import Params
-from ..references import REFERENCES
+from ..references import REFERENCES, TrajectoryError, check_within_stroke, reference
 from ..result import SimulationError
 from ..simulate import simulate_closed_loop
 from .spec import FRICTION_FIELDS, TuningSpec
 
-__all__ = ["metrics", "held_out", "parameter_draws", "write_report", "before_after_figure", "TERMS",
-           "FRICTION_MISMATCH"]
+__all__ = ["metrics", "held_out", "held_out_references", "parameter_draws", "write_report", "before_after_figure",
+           "TERMS", "FRICTION_MISMATCH"]
 
 TERMS = {  # metric: (column title, format)
     "rms_e_mm": ("RMS e [mm]", ".4g"), "max_e_mm": ("max \\|e\\| [mm]", ".4g"), "rms_u_V": ("RMS u [V]", ".3g"),
@@ -65,12 +67,33 @@ def parameter_draws(n: int, seed: int = 2026, nominal: Params | None = None) -> 
     return out
 
 
-def _run(spec: TuningSpec, gains: Gains, ref: str, plant: Params, duration: float) -> dict:
+def held_out_references(spec: TuningSpec) -> tuple[list, list]:
+    """``(held out, left out)``: the shipped references the spec does not tune on that fit its
+    plant's stroke, and those that do not."""
+    held, left = [], []
+    for ref in REFERENCES:
+        if ref not in spec.references:
+            try:
+                check_within_stroke(ref, spec.plant_nominal)
+                held.append(ref)
+            except TrajectoryError:
+                left.append(ref)
+    return held, left
+
+
+def _length(ref, duration: float) -> float:
+    """``duration``, or less for a reference defined up to an earlier time (``REF.csv``)."""
+    end = reference(ref).end
+    return duration if end is None else min(duration, end)
+
+
+def _run(spec: TuningSpec, gains: Gains, ref, plant: Params, duration: float) -> dict:
     """Metrics of one case (compiled simulation; a diverging run gives inf/nan metrics)."""
     nominal = spec.nominal
     try:
         res = simulate_closed_loop(spec.controller, ref, gains, plant, spec.friction, spec.compensation, spec.observer,
-                                   duration, spec.dt, controller_params=nominal, backend="compiled", sensors=spec.sensors)
+                                   _length(ref, duration), spec.dt, controller_params=nominal, backend="compiled",
+                                   sensors=spec.sensors)
         return metrics(res, nominal.u_max)
     except SimulationError as exc:  # a diverging set is a result, not a crash
         return {**{k: float("inf") for k in TERMS}, "error": str(exc)}
@@ -80,7 +103,7 @@ def held_out(spec: TuningSpec, sets: dict[str, Gains], draws: int = 100, duratio
     """Rows ``{case, held_out, set, <TERMS>}`` for every case and gain set (see the module docstring)."""
     nominal = spec.plant_nominal
     basis = "the model" if spec.plant is None else "the plant file"
-    others = [r for r in REFERENCES if r not in spec.references]
+    others = held_out_references(spec)[0]
     cases = []
     for ref in others + list(spec.references):
         cases.append((f"{ref}, nominal plant" + (" (held out)" if ref in others else " (tuned on)"), ref in others, ref,
@@ -148,6 +171,8 @@ def write_report(path, spec: TuningSpec, result, rows: list[dict], figure_path=N
              f"- exact-plant cost: start {result.exact_start:.6e}, final {result.exact_final:.6e} "
              f"({'lower' if lower else 'NOT lower'} by {abs(result.exact_final / result.exact_start - 1) * 100:.4g} %, "
              f"ratio {result.exact_final / result.exact_start:.4g})",
+             *[f"- shipped references left out (they leave this plant's stroke): {', '.join(left)}"
+               for left in [held_out_references(spec)[1]] if left],
              "- tuned gains: " + ", ".join(f"{k} = {result.gains.values[k]:.6g}" for k in spec.bounds),
              f"- start gains ({spec.base.label}): " + ", ".join(f"{k} = {spec.base.values[k]:.6g}" for k in spec.bounds),
              "", "## Exact plant, before/after and held-out cases (errors after 1 s)", "",
@@ -168,12 +193,14 @@ def before_after_figure(spec: TuningSpec, sets: dict[str, Gains], path, duration
     exact plant under the controller's model), one panel per reference."""
     from ..plotting import plt, save_figure
 
-    fig, axes = plt.subplots(len(REFERENCES), 1, figsize=(8, 3 * len(REFERENCES)), sharex=True, squeeze=False)
-    for ax, ref in zip(axes[:, 0], REFERENCES):
+    refs = held_out_references(spec)[0] + list(spec.references)
+    refs = [r for r in REFERENCES if r in refs] + [r for r in refs if r not in REFERENCES]  # shipped first, as before
+    fig, axes = plt.subplots(len(refs), 1, figsize=(8, 3 * len(refs)), sharex=True, squeeze=False)
+    for ax, ref in zip(axes[:, 0], refs):
         for name, g in sets.items():
             try:
                 res = simulate_closed_loop(spec.controller, ref, g, spec.plant_nominal, spec.friction, spec.compensation,
-                                           spec.observer, duration, spec.dt, controller_params=spec.nominal,
+                                           spec.observer, _length(ref, duration), spec.dt, controller_params=spec.nominal,
                                            backend="compiled", sensors=spec.sensors)
                 ax.plot(res.t, res.e * 1e3, label=name, lw=1)
             except SimulationError:  # a diverging set is shown as missing

@@ -10,7 +10,9 @@ Example (``tuning/dabsmc.toml``)::
                                      # start values of tuned gains, values of the others, options
     plant = "mine.toml"              # optional: the plant's parameter file (see below)
     controller_model = "model.toml"  # optional: the controller's model (see below)
-    references = ["ramp"]
+    references = ["ramp"]            # shipped names (the thesis's, in metres) or REF.toml / REF.csv
+                                     # files (pneucas.references.load_reference); each must stay
+                                     # inside +-(L/2 - margin) of every scenario's plant
     horizon = 8.0                    # s, simulated per reference and scenario
     settle = 1.0                     # s: samples before this are not costed (the start-up
                                      # transient; the report judges errors after 1 s); default 0
@@ -59,8 +61,8 @@ named by the spec are read relative to the spec's folder:
   ``controller_model`` and a ``controller_params`` that differs from it is refused (the field
   and both values named): the model is given once, or twice the same.
 
-``TuningSpec.inputs`` lists every file the spec names (base gains, sensors, plant, controller
-model; not the spec itself): the files a command must not overwrite.
+``TuningSpec.inputs`` lists every file the spec names (plant, controller model, base gains,
+reference files, sensors; not the spec itself): the files a command must not overwrite.
 
 Errors are :class:`SpecError` (a ``ValueError``), one line naming the field.
 """
@@ -82,7 +84,7 @@ from ..controllers import design
 from ..gains import GainError, Gains, load_gains, shipped
 from ..params import ParameterError, Params, load
 from ..plant import FRICTION_MODELS
-from ..references import REFERENCES
+from ..references import REFERENCES, TrajectoryError, check_within_stroke, load_reference, reference
 from ..sensors import IDEAL, SensorError, Sensors, from_table, load_sensors, shipped_sensors
 
 __all__ = ["TuningSpec", "SpecError", "load_spec", "FRICTION_FIELDS"]
@@ -353,8 +355,10 @@ def _from_dict(data: dict, path: Path, controller_params: Params | None) -> Tuni
         except GainError as exc:  # "options.<name>: ..." already names the field
             raise SpecError(str(exc)) from None
     refs = data.get("references", ["ramp"])
-    if not isinstance(refs, list) or not refs or any(r not in REFERENCES for r in refs):
-        raise SpecError(f"references: must be a non-empty list of {', '.join(REFERENCES)}, got {refs!r}")
+    if not isinstance(refs, list) or not refs:
+        raise SpecError(f"references: must be a non-empty list of {', '.join(REFERENCES)} or REF.toml/REF.csv files, "
+                        f"got {refs!r}")
+    refs = [_reference(i, r, path, inputs) for i, r in enumerate(refs)]
     tune = data.get("tune")
     if not isinstance(tune, dict) or not tune:
         raise SpecError("tune: missing table of tuned gains, e.g. [tune] k1 = [1.0, 1000.0]")
@@ -388,9 +392,15 @@ def _from_dict(data: dict, path: Path, controller_params: Params | None) -> Tuni
             _num(f"scenarios[{i}].{k}", v)
     spec_tmp = TuningSpec(controller, gains, bounds, scenarios=tuple(scenarios))
     try:
-        spec_tmp.plant_params(nominal if plant is None else plant)
+        plants = spec_tmp.plant_params(nominal if plant is None else plant)
     except ValueError as exc:
         raise SpecError(f"scenarios: {exc}") from None
+    for i, ref in enumerate(refs):
+        for sc, pp in zip(scenarios, plants):
+            try:
+                check_within_stroke(ref, pp)
+            except TrajectoryError as exc:
+                raise SpecError(f"references[{i}]: {exc} (scenario {sc.get('name', '')!r})") from None
     for section, allowed in (("smoothing", {"delta", "homotopy"}), ("constraints", {"sylvester_margin"})):
         extra = set(data.get(section, {})) - allowed
         if extra:
@@ -421,6 +431,11 @@ def _from_dict(data: dict, path: Path, controller_params: Params | None) -> Tuni
     horizon, dt = _num("horizon", data.get("horizon", 8.0)), _num("dt", data.get("dt", 1e-3))
     if abs(round(horizon / dt) * dt - horizon) > 1e-9 * horizon:
         raise SpecError(f"horizon: {horizon!r} s is not a whole number of steps dt = {dt!r} s")
+    for ref in refs:
+        try:
+            reference(ref).check_horizon(horizon)
+        except TrajectoryError as exc:
+            raise SpecError(f"horizon: {exc}") from None
     settle = _num("settle", data.get("settle", 0.0), positive=False)
     if not 0 <= settle < horizon - dt:
         raise SpecError(f"settle: must lie in [0, horizon - dt) = [0, {horizon - dt!r}) s, got {settle!r}")
@@ -430,6 +445,24 @@ def _from_dict(data: dict, path: Path, controller_params: Params | None) -> Tuni
         _num("constraints.sylvester_margin", data.get("constraints", {}).get("sylvester_margin", 1e-3)),
         tuple(scenarios), max_iter, patience, polish, dict(ipopt), str(path), _sensors(data.get("sensors"), path, inputs),
         nominal, settle, polish_step, plant, tuple(inputs))
+
+
+def _reference(i: int, name, path: Path, inputs: list):
+    """``references[i]``: a shipped name (kept as the string, as before) or a ``REF.toml`` /
+    ``REF.csv`` file relative to the spec (its :class:`~pneucas.references.Reference`; the path
+    is appended to ``inputs``)."""
+    if name in REFERENCES:
+        return name
+    if not isinstance(name, str) or Path(name).suffix.lower() not in (".toml", ".csv"):
+        raise SpecError(f"references[{i}]: must be one of {', '.join(REFERENCES)} or a REF.toml/REF.csv file, "
+                        f"got {name!r}")
+    candidate = Path(name) if Path(name).is_absolute() else path.parent / name
+    try:
+        ref = load_reference(candidate)
+    except TrajectoryError as exc:
+        raise SpecError(f"references[{i}]: {exc}") from None
+    inputs.append(candidate)
+    return ref
 
 
 def _sensors(table, path: Path, inputs: list) -> Sensors:
