@@ -50,7 +50,8 @@ class InputError(ValueError):
 def open_loop_input(name: str, t):
     """The open-loop voltage ``u(t)`` called ``name`` ("sine" (6.1) or "dsine" (6.2))."""
     if name not in INPUTS:
-        raise InputError(f"input: unknown open-loop input {name!r}; expected one of {', '.join(INPUTS)} or a U.csv file")
+        raise InputError(f"input: unknown open-loop input {name!r}; expected one of {', '.join(INPUTS)} "
+                         f"or a U.csv file")
     return INPUTS[name](t)
 
 

@@ -234,8 +234,8 @@ def ramp_reference(amplitudes, times, smoothing: float, name: str = "ramp_user")
         Lists of different lengths or empty, a value not finite, ``times`` negative, not increasing
         or closer than ``smoothing`` (overlapping transitions), ``smoothing <= 0``.
     """
-    amplitudes = [finite_real(f"amplitudes[{i}]", a, TrajectoryError) for i, a in enumerate(_list("amplitudes", amplitudes))]
-    times = [finite_real(f"times[{i}]", a, TrajectoryError) for i, a in enumerate(_list("times", times))]
+    amplitudes, times = ([finite_real(f"{key}[{i}]", a, TrajectoryError) for i, a in enumerate(_list(key, values))]
+                         for key, values in (("amplitudes", amplitudes), ("times", times)))
     smoothing = finite_real("smoothing", smoothing, TrajectoryError)
     if len(times) != len(amplitudes):
         raise TrajectoryError(f"times: {len(times)} start times for {len(amplitudes)} amplitudes (one per transition)")
@@ -354,7 +354,8 @@ def load_reference(path: str | Path) -> Reference:
             table = read_time_table(path, "reference", {"t": "s", "x_d": "m"}, SPLINE_DEGREE + 1, TrajectoryError)
             return samples_reference(table["t"], table["x_d"], name)
         if path.suffix.lower() != ".toml":
-            raise TrajectoryError(f"{path}: a reference file is REF.toml or REF.csv, got {path.suffix or 'no suffix'!r}")
+            raise TrajectoryError(f"{path}: a reference file is REF.toml or REF.csv, got "
+                                  f"{path.suffix or 'no suffix'!r}")
         data = read_toml(path, "reference file", TrajectoryError)
         kind = data.get("kind")
         if kind not in _KINDS:
@@ -407,7 +408,8 @@ def check_within_stroke(trajectory, params, margin: float | None = None) -> None
     if abs(worst) > limit:
         share = f" = {margin / params.L:.0%} of L" if margin == STROKE_MARGIN * params.L else ""
         raise TrajectoryError(f"trajectory {ref.name}: x_d reaches {worst:.6g} m, outside +-(L/2 - margin) = "
-                              f"+-{limit:.6g} m of this plant's stroke (L = {params.L:g} m, margin {margin:.6g} m{share}); "
+                              f"+-{limit:.6g} m of this plant's stroke (L = {params.L:g} m, margin {margin:.6g} m"
+                              f"{share}); "
                               f"scaled by {limit / abs(worst):.4g} or less it fits (REF.toml amplitude)")
 
 
