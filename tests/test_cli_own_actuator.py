@@ -1,0 +1,99 @@
+"""The command line on the user's own actuator (issue 20, SPEC §6): the new flags and keys take
+bad input as one line and exit 2 with nothing written, and good input does what they say.
+
+The representative cases run through a real ``pneucas`` process (where a traceback or a stray
+warning would show); the rest in-process.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+DATA = Path(__file__).with_name("data")
+SMALL = DATA / "small_cylinder.toml"
+PREFIX = "pneucas: error: "
+
+
+def _one_line(err: str) -> str:
+    assert "Traceback" not in err and err.endswith("\n") and err.count("\n") == 1, err
+    assert err.startswith(PREFIX), err
+    return err[len(PREFIX):-1]
+
+
+def _write(tmp_path, name, text):
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+BAD = [  # (id, files {name: text}, argv (OUT = the output), substring of the message)
+    ("trajectory-misspelt", {}, ["simulate", "--controller", "smc", "--trajectory", "rmap"], "did you mean ramp?"),
+    ("input-misspelt", {}, ["simulate", "--input", "sin"], "did you mean sine"),
+    ("trajectory-missing-file", {}, ["simulate", "--controller", "smc", "--trajectory", "none.toml"],
+     "none.toml: cannot read"),
+    ("trajectory-bad-kind", {"r.toml": 'kind = "square"\namplitude = 0.01\n'},
+     ["simulate", "--controller", "smc", "--trajectory", "r.toml"], "kind: must be one of"),
+    ("trajectory-unknown-key", {"r.toml": 'kind = "sine"\namplitude = 0.01\nphase = 1\n'},
+     ["simulate", "--controller", "smc", "--trajectory", "r.toml"], "unknown key(s) phase"),
+    ("trajectory-leaves-stroke", {"r.toml": 'kind = "sine"\namplitude = 0.3\n'},
+     ["simulate", "--controller", "smc", "--trajectory", "r.toml", "--duration", "1"], "outside +-(L/2 - margin)"),
+    ("shipped-ramp-on-short-stroke", {}, ["simulate", "--controller", "smc", "--trajectory", "ramp", "--params",
+                                          str(SMALL), "--duration", "1"], "of this plant's stroke (L = 0.2 m"),
+    ("input-csv-not-increasing", {"u.csv": "t,u\n0,0\n0.002,1\n0.001,0\n"}, ["simulate", "--input", "u.csv"],
+     "u.csv"),
+    ("input-csv-beyond-u_max", {"u.csv": "t,u\n0,0\n0.001,7\n0.002,0\n"}, ["simulate", "--input", "u.csv"], "u_max"),
+    ("verify-params-missing", {}, ["verify", "smc", "--params", "none.toml"], "none.toml"),
+    ("verify-box-beyond-stroke", {"b.json": '{"x_p": [1.0, 2.0]}'},
+     ["verify", "cascade", "--params", str(SMALL), "--box", "b.json"], "x_p"),
+]
+
+
+@pytest.mark.parametrize("case", BAD, ids=[c[0] for c in BAD])
+def test_bad_input_one_line_exit_2_nothing_written(case, run_main, tmp_path, monkeypatch):
+    _, files, argv, message = case
+    monkeypatch.chdir(tmp_path)
+    for name, text in files.items():
+        _write(tmp_path, name, text)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    out = ["--json", "OUT.json"] if argv[0] == "verify" else ["--out", "OUT.csv"]
+    rc, stdout, err = run_main(argv + out)
+    assert rc == 2 and message in _one_line(err), err
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+@pytest.mark.parametrize("case", [BAD[0], BAD[5], BAD[6], BAD[10]], ids=lambda c: c[0])
+def test_bad_input_in_a_real_process(case, run_cli, tmp_path):
+    _, files, argv, message = case
+    for name, text in files.items():
+        _write(tmp_path, name, text)
+    out = ["--json", "OUT.json"] if argv[0] == "verify" else ["--out", "OUT.csv"]
+    rc, stdout, err = run_cli(argv + out, cwd=tmp_path)
+    assert rc == 2 and message in _one_line(err), err
+    assert not (tmp_path / "OUT.csv").exists() and not (tmp_path / "OUT.json").exists()
+
+
+def test_simulate_ends_with_the_summary_line_and_says_diverged(run_main, tmp_path):
+    """The issue's observation: the thesis DAB-SMC set diverges on the small cylinder (F_hat grows
+    without bound); simulate must say so on its last line, not only 'wrote run.csv'."""
+    ref = _write(tmp_path, "r.toml", 'kind = "sine"\namplitude = 0.05\nfrequency = 0.5\n')
+    rc, out, err = run_main(["simulate", "--controller", "dabsmc", "--trajectory", ref, "--compensation", "adaptive",
+                             "--params", SMALL, "--duration", "3", "--out", tmp_path / "run.csv"])
+    assert rc == 0, err
+    last = out.strip().splitlines()[-1]
+    assert last.startswith("RMS e ") and "DIVERGED (" in last, out
+    rc, out, err = run_main(["simulate", "--controller", "backstepping", "--trajectory", "ramp", "--compensation",
+                             "model", "--duration", "3", "--out", tmp_path / "bs.csv"])
+    last = out.strip().splitlines()[-1]
+    assert rc == 0 and last.startswith("RMS e ") and "DIVERGED" not in last and "end stop 0.00 s" in last, out
+
+
+def test_verify_reports_the_files_envelope(run_main, tmp_path):
+    import json
+
+    rc, out, err = run_main(["verify", "backstepping", "--params", SMALL, "--json", tmp_path / "v.json"])
+    assert rc == 0, err
+    report = json.loads((tmp_path / "v.json").read_text())
+    assert report["envelope"]["P1"] == [101325.0, 701325.0] and report["envelope"]["x_p"] == [-0.1, 0.1]
+    assert "envelope: |v_p| <=" in out
