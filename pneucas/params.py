@@ -8,9 +8,15 @@ writer, the validator and the docs all read the same table.
 The plant equations take any object with these attribute names, so the same builders work on a
 :class:`Params` (numbers) and on :func:`symbolic` (CasADi symbols, one per field).
 
+Any double-acting cylinder (SPEC §6): ``[cylinder] A1`` (cap side) and ``A2`` (rod side); a
+file with ``A`` alone describes a symmetric cylinder, ``A1 = A2 = A`` (the thesis's, and every
+file of earlier versions).  ``A1`` has ``A``'s old index in :meth:`Params.names`, ``A2`` is the
+last one.  A file's missing fields take the canonical values where these do not depend on the
+cylinder and follow the file where they do (:data:`DERIVED`, :func:`initial_pressures`).
+
 References
 ----------
-Thesis Tables 6.1, 6.2 and the text of §6.1; SPEC §1 "Canonical parameters".
+Thesis Tables 6.1, 6.2 and the text of §6.1; SPEC §1 "Canonical parameters", §6.
 """
 
 from __future__ import annotations
@@ -262,8 +268,8 @@ def initial_pressures(P_s, P_atm, A1, A2, P1_0=None, P2_0=None, middle=None) -> 
     for ``A1 == A2``: ``kappa`` is 0.0), i.e. ``P1 = P_atm + (P2 - P_atm)/lam``, ``lam = A1/A2``.
 
     - Neither given: the cap side at the middle of the range, ``P1 = middle``, by default
-      ``(P_atm + P_s)/2`` (§6.1), the rod side balancing it.  If that balance exceeds ``P_s`` (``lam > 2``), the rod side
-      is at ``P_s`` and the cap side balances it.
+      ``(P_atm + P_s)/2`` (§6.1), the rod side balancing it.  If that balance exceeds ``P_s``
+      (``lam > 2`` for the midpoint), the rod side is at ``P_s`` and the cap side balances it.
     - One given: the other balances it.  A balance outside ``[P_atm, P_s]`` is a
       :class:`ParameterError` naming the missing field.
     - Both given: returned unchanged.
@@ -301,7 +307,9 @@ def _iso6358_conductance(w, x_v_max, C_d, r, R):
 
 
 def _critical_ratio(r):
-    return (2 / (r + 1)) ** (r / (r - 1))
+    from .plant.flow import critical_ratio
+
+    return critical_ratio(r)
 
 
 STOP_DAMPING_RATIO = 0.7

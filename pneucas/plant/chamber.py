@@ -3,8 +3,9 @@
 References
 ----------
 Thesis (2.18)-(2.21); SPEC §1 "Chambers", §6 (two piston areas: ``A1`` on the cap side,
-chamber 1, and ``A2`` on the rod side, chamber 2; the thesis has one ``A``).  ``alpha`` is the polytropic coefficient: the plant is
-adiabatic (``alpha = r``), the pressure observer of §6.4 uses ``alpha`` in [1, r] (6.9)/(6.11).
+chamber 1, and ``A2`` on the rod side, chamber 2; the thesis has one ``A``).  ``alpha`` is the
+polytropic coefficient: the plant is adiabatic (``alpha = r``), the pressure observer of §6.4
+uses ``alpha`` in [1, r] (6.9)/(6.11).
 """
 
 from __future__ import annotations
