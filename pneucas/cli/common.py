@@ -11,7 +11,8 @@ from pathlib import Path
 
 from ..params import Params, load
 
-__all__ = ["UsageError", "Parser", "load_params", "load_sensors", "positive_float", "integer", "check_steps"]
+__all__ = ["UsageError", "Parser", "load_params", "load_sensors", "load_reference", "load_input", "positive_float",
+           "integer", "check_steps"]
 
 
 class UsageError(Exception):
@@ -36,6 +37,10 @@ def load_sensors(value: str | None):
         return IDEAL
     if not Path(value).exists() and (SHIPPED_DIR / f"{value}.toml").exists():
         return shipped_sensors(value)
+    if not Path(value).exists() and Path(value).suffix.lower() != ".toml":
+        rigs = sorted(p.stem for p in SHIPPED_DIR.glob("*.toml"))
+        raise UsageError(f"--sensors: {value!r} is neither a shipped rig ({', '.join(rigs)}) nor a sensors TOML "
+                         f"file{_nearest(value, rigs)}")
     return load_file(value)
 
 
@@ -75,3 +80,34 @@ def check_steps(args, what: str = "") -> None:
         step_count(args.duration, args.dt)
     except ValueError as exc:
         raise UsageError(f"--{exc}{what}") from None
+
+
+def load_reference(value: str):
+    """A shipped reference name, or the user's REF.toml / REF.csv (:func:`pneucas.references.load_reference`)."""
+    from ..references import REFERENCES, load_reference as load_file
+
+    if value in REFERENCES:
+        return value
+    if Path(value).suffix.lower() in (".toml", ".csv"):
+        return load_file(value)  # names the file and what is wrong with it
+    raise UsageError(f"--trajectory: {value!r} is neither a shipped reference ({', '.join(REFERENCES)}) nor a "
+                     f"REF.toml / REF.csv file{_nearest(value, REFERENCES)}")
+
+
+def load_input(value: str):
+    """A shipped open-loop input name, or a recorded command U.csv (:func:`pneucas.inputs.load_input`)."""
+    from ..inputs import INPUTS, load_input as load_file
+
+    if value in INPUTS:
+        return value
+    if Path(value).suffix.lower() == ".csv":
+        return load_file(value)  # names the file and what is wrong with it
+    raise UsageError(f"--input: {value!r} is neither a shipped input ({', '.join(sorted(INPUTS))}) nor a U.csv "
+                     f"file{_nearest(value, INPUTS)}")
+
+
+def _nearest(value: str, names) -> str:
+    import difflib
+
+    close = difflib.get_close_matches(value, list(names), n=2)
+    return f" (did you mean {' or '.join(close)}?)" if close else ""

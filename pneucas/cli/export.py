@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .._outputs import Outputs
-from .common import UsageError, check_steps, load_params, load_sensors, positive_float
+from .common import UsageError, check_steps, load_params, load_reference, load_sensors, positive_float
 
 __all__ = ["add", "run"]
 
@@ -22,7 +22,8 @@ def add(sub) -> None:
     exp.add_argument("--gains", help="gain TOML file (default: the thesis set of Table 6.3)")
     exp.add_argument("--params", help="parameter TOML file (default: canonical)")
     exp.add_argument("--controller-params", help="the controller's model, TOML (default: --params)")
-    exp.add_argument("--trajectory", choices=REFERENCES, help="reference of the example / generated in C (default ramp)")
+    exp.add_argument("--trajectory", metavar="{" + ",".join(REFERENCES) + ",REF.toml,REF.csv}",
+                     help="reference of the example / generated in C (default ramp)")
     exp.add_argument("--compensation", choices=("none", "model", "adaptive"), help="friction compensation (default none)")
     exp.add_argument("--observer", choices=OBSERVERS, help="pressure observer (6.9) replacing P1, P2 (default none)")
     exp.add_argument("--friction", choices=sorted(FRICTION_MODELS), default="lugre", help="plant friction (default lugre)")
@@ -49,7 +50,7 @@ def run(args) -> None:
     from ..codegen.export import EXPORT_OWNER
     from ..gains import load_gains
 
-    outs = Outputs(inputs=[args.params, args.gains, args.controller_params, args.sensors])
+    outs = Outputs(inputs=[args.params, args.gains, args.controller_params, args.sensors, args.trajectory])
     fmu = args.format == "fmu"
     if not fmu:
         out = outs.folder("--out", args.out, owner=EXPORT_OWNER)
@@ -77,7 +78,7 @@ def run(args) -> None:
     if args.kind == "plant":
         options["step_input"] = args.step == "input"
     else:
-        options |= dict(trajectory=args.trajectory or "ramp", compensation=args.compensation or "none",
+        options |= dict(trajectory=load_reference(args.trajectory or "ramp"), compensation=args.compensation or "none",
                         observer=args.observer or "none")
     if args.kind == "controller":
         options["reference_input"] = args.reference != "time"

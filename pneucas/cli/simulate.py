@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 
 from .._outputs import Outputs
-from .common import UsageError, check_steps, integer, load_params, load_sensors, positive_float
+from .common import (UsageError, check_steps, integer, load_input, load_params, load_reference, load_sensors,
+                     positive_float)
 
 __all__ = ["add", "run"]
 
@@ -33,7 +33,7 @@ def add(sub) -> None:
     sim.add_argument("--observer", choices=OBSERVERS, help="pressure observer (6.9) replacing P1, P2 (default none)")
     sim.add_argument("--friction", choices=sorted(FRICTION_MODELS), default="lugre")
     sim.add_argument("--duration", type=positive_float,
-                     help="s (default 20; with --input U.csv the file's last t)")
+                     help="s (default 20; with --input U.csv or --trajectory REF.csv the file's last t)")
     sim.add_argument("--dt", type=positive_float, default=1e-3, help="RK4 step, s (default 1e-3)")
     sim.add_argument("--substeps", type=integer(1, MAX_SUBSTEPS), default=1,
                      help=f"RK4 sub-steps per dt, at most {MAX_SUBSTEPS} (default 1)")
@@ -41,6 +41,9 @@ def add(sub) -> None:
     sim.add_argument("--plot", help="PNG file for a thesis-style figure")
     sim.add_argument("--sensors", help="rig sensors TOML, or a shipped rig: fast_rig, slow_rig, position_only "
                      "(default: ideal feedback)")
+    sim.add_argument("--record", choices=("true", "measured"), default="true",
+                     help="write the plant's true states (default), or what the --sensors rig measures (encoder "
+                     "reading, measured pressures, one row per sample: the layout `pneucas identify` reads)")
     sim.add_argument("--backend", choices=("vm", "compiled"),
                      help="CasADi VM or generated C compiled once and cached (default: $PNEUCAS_BACKEND, else vm)")
     sim.set_defaults(run=run)
@@ -49,75 +52,53 @@ def add(sub) -> None:
 def run(args) -> None:
     from ..gains import load_gains, shipped
     from ..plotting import OPEN_LOOP_PANELS, closed_loop_panels, plot_panels, save_figure
-    from ..simulate import simulate_closed_loop, simulate_open_loop
-
+    from ..result import measured
     from ..runcheck import judge
+    from ..simulate import simulate_closed_loop, simulate_open_loop
 
     outs = Outputs(inputs=[args.params, args.gains, args.controller_params, args.sensors, args.trajectory, args.input])
     out, plot = outs.file("--out", args.out), outs.file("--plot", args.plot)
     params = load_params(args.params)
+    if args.record == "measured" and args.sensors is None:
+        raise UsageError("--record measured needs --sensors (the rig whose readings are recorded)")
+    sensors = load_sensors(args.sensors)
+    trajectory = None
     if args.input is not None:
-        args.input = _input(args.input)
+        args.input = load_input(args.input)
         if args.duration is None:
             args.duration = args.input.end if not isinstance(args.input, str) else 20.0
-    elif args.duration is None:
-        args.duration = 20.0
+    else:
+        if args.trajectory is None:
+            raise UsageError("--controller needs --trajectory {ramp,dsine,REF.toml,REF.csv}")
+        trajectory = load_reference(args.trajectory)
+        if args.duration is None:
+            args.duration = 20.0 if isinstance(trajectory, str) or trajectory.end is None else trajectory.end
     check_steps(args)
     if args.input is not None:
-        for flag in ("trajectory", "gains", "compensation", "observer", "sensors", "controller_params"):
+        for flag in ("trajectory", "gains", "compensation", "observer", "controller_params"):
             if getattr(args, flag) is not None:
                 raise UsageError(f"--{flag.replace('_', '-')} needs --controller (open-loop runs take --input only)")
+        if args.sensors is not None and args.record != "measured":
+            raise UsageError("--sensors with --input only records what the rig measures: add --record measured")
         res = simulate_open_loop(args.input, params, args.friction, args.duration, args.dt, args.substeps,
                                  backend=args.backend)
         panels = OPEN_LOOP_PANELS["motion"] + OPEN_LOOP_PANELS["pressure_friction"]
         title = f"open loop: {args.input} input, friction {args.friction}"
     else:
-        if args.trajectory is None:
-            raise UsageError("--controller needs --trajectory {ramp,dsine,REF.toml,REF.csv}")
-        trajectory = _trajectory(args.trajectory)
         if args.substeps != 1:
             raise UsageError("--substeps applies to open-loop runs only")
         gains = load_gains(args.gains, args.controller) if args.gains else shipped(args.controller)
         res = simulate_closed_loop(args.controller, trajectory, gains, params, args.friction,
                                    args.compensation or "none", args.observer or "none", args.duration, args.dt,
                                    controller_params=load_params(args.controller_params or args.params),
-                                   backend=args.backend, sensors=load_sensors(args.sensors))
+                                   backend=args.backend, sensors=sensors)
         panels = closed_loop_panels(res)
         title = (f"{args.controller}, {args.trajectory}, friction {args.friction}, compensation "
                  f"{args.compensation or 'none'}, observer {args.observer or 'none'} ({gains.label})")
+    record = measured(res, sensors) if args.record == "measured" else res
     with outs:
-        outs.stage(out, res.to_csv)
+        outs.stage(out, record.to_csv)
         outs.stage(plot, lambda path: save_figure(plot_panels(res, panels, title), path))
-    print(f"wrote {out} ({res.t.size} rows)" + (f" and {plot}" if plot else ""))
+    print(f"wrote {out} ({record.t.size} rows" + (f", what {sensors.label or args.sensors} measures" if record is not res
+                                                  else "") + ")" + (f" and {plot}" if plot else ""))
     print(judge(res, params).summary())
-
-
-def _trajectory(value: str):
-    """A shipped reference name, or the user's REF.toml / REF.csv (:func:`pneucas.references.load_reference`)."""
-    from ..references import REFERENCES, load_reference
-
-    if value in REFERENCES:
-        return value
-    if Path(value).suffix.lower() in (".toml", ".csv"):
-        return load_reference(value)  # names the file and what is wrong with it
-    raise UsageError(f"--trajectory: {value!r} is neither a shipped reference ({', '.join(REFERENCES)}) nor a "
-                     f"REF.toml / REF.csv file{_nearest(value, REFERENCES)}")
-
-
-def _input(value: str):
-    """A shipped open-loop input name, or a recorded command U.csv (:func:`pneucas.inputs.load_input`)."""
-    from ..inputs import INPUTS, load_input
-
-    if value in INPUTS:
-        return value
-    if Path(value).suffix.lower() == ".csv":
-        return load_input(value)  # names the file and what is wrong with it
-    raise UsageError(f"--input: {value!r} is neither a shipped input ({', '.join(sorted(INPUTS))}) nor a U.csv "
-                     f"file{_nearest(value, INPUTS)}")
-
-
-def _nearest(value: str, names) -> str:
-    import difflib
-
-    close = difflib.get_close_matches(value, list(names), n=2)
-    return f" (did you mean {' or '.join(close)}?)" if close else ""
