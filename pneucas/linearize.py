@@ -101,18 +101,19 @@ def equilibrium(params: Params, x_p: float = 0.0, pressure: float | None = None)
     Raises
     ------
     ValueError if ``x_p`` is not strictly inside the stroke (the end stops act from +-L/2), or
-    ``pressure`` or its balancing rod-side pressure is not a positive finite number.
+    ``pressure`` or its balancing rod-side pressure is outside ``[P_atm, P_s]``.
     """
     x_p = float(x_p)
     if not (np.isfinite(x_p) and abs(x_p) < params.L / 2):
         raise ValueError(f"x_p: expected a position inside the stroke (|x_p| < L/2 = {params.L / 2:g} m), got {x_p!r}")
     level = params.P1_0 if pressure is None else float(pressure)
-    if not (np.isfinite(level) and level > 0):
-        raise ValueError(f"pressure: expected a positive pressure in Pa, got {pressure!r}")
+    if not (np.isfinite(level) and params.P_atm <= level <= params.P_s):
+        raise ValueError(f"pressure: expected a cap-side pressure in [P_atm, P_s] = [{params.P_atm:g}, {params.P_s:g}] "
+                         f"Pa (the chambers cannot leave it), got {pressure!r}")
     rod = balancing_pressure(level, params.P_atm, params.A1, params.A2)
-    if not rod > 0:
+    if not params.P_atm <= rod <= params.P_s:
         raise ValueError(f"pressure: {level!r} Pa on the cap side needs {rod!r} Pa on the rod side to balance "
-                         "the force; expected a higher pressure")
+                         f"the force, outside [P_atm, P_s] = [{params.P_atm:g}, {params.P_s:g}] Pa")
     return np.array([0.0, level, rod, 0.0, x_p, 0.0])
 
 

@@ -141,9 +141,14 @@ def test_cli_writes_lin_json_and_bode(run_main, tmp_path):
 @pytest.mark.parametrize("args,message", [
     (["--x-p", "0.25"], "x_p: expected a position inside the stroke"),
     (["--x-p", "nan"], "x_p: expected a position inside the stroke"),
-    (["--pressure", "-1"], "pressure: expected a positive pressure"),
+    (["--pressure", "-1"], "pressure: expected a cap-side pressure in [P_atm, P_s] = [101972, 509851] Pa"),
+    (["--pressure", "2e6"], "pressure: expected a cap-side pressure in [P_atm, P_s]"),  # issue 21: was 4x P_s
+    (["--pressure", "101971.5"], "pressure: expected a cap-side pressure in [P_atm, P_s]"),  # just below P_atm
+    (["--pressure", "6.1e5", "--params", "tests/data/small_cylinder.toml"],  # P1 fits, its balancing P2 does not
+     "on the cap side needs 7"),
 ])
-def test_cli_bad_input(run_main, tmp_path, args, message):
+def test_cli_bad_input(run_main, tmp_path, args, message, monkeypatch):
+    monkeypatch.chdir(Path(__file__).parents[1])
     rc, out, err = run_main(["linearize", *args, "--out", tmp_path / "lin.json"])
     assert rc == 2 and len(err.strip().splitlines()) == 1 and message in err
     assert not (tmp_path / "lin.json").exists()

@@ -13,8 +13,11 @@ def add(sub) -> None:
 
     lin = sub.add_parser("linearize", help="linearize the plant at an equilibrium (CasADi's exact Jacobians)")
     lin.add_argument("--params", help="parameter TOML file (default: canonical)")
-    lin.add_argument("--x-p", type=float, default=0.0, dest="x_p", help="piston position of the equilibrium, m (default 0)")
-    lin.add_argument("--pressure", type=float, help="chamber pressure level of the equilibrium, Pa (default P1_0 of --params)")
+    lin.add_argument("--x-p", type=float, default=0.0, dest="x_p",
+                     help="piston position of the equilibrium, m (default 0)")
+    lin.add_argument("--pressure", type=float,
+                     help="cap-side (P1) pressure of the equilibrium, Pa; the rod side takes the pressure that balances "
+                     "the force (default P1_0 of --params)")
     lin.add_argument("--direction", choices=("extend", "retract"), default="extend",
                      help="side of the closed spool whose flow gains are taken (default extend: u_e > 0)")
     lin.add_argument("--friction", choices=sorted(FRICTION_MODELS), default="lugre")
