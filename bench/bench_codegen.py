@@ -15,9 +15,10 @@
    instructions).  The target comparison ("shipped") is against the hand-written step that
    evaluates every nozzle (``-DHW_EXACT_FLOWS``), as the SPEC formula does.  Variants show
    where time goes: the hand-written step skipping a resting spool's nozzles (a shortcut that
-   is not bit-identical) or evaluating the SPEC's two powers per nozzle, the generated code with the signaling fmax/fmin comparisons of
-   before issue 20 or with libm's fmax/fmin calls, both codes without the spool-at-rest fix
-   (subnormal spool).  ``--callgrind`` adds each code's instructions per step (callgrind,
+   is not bit-identical) or evaluating the SPEC's two powers per nozzle; the generated code as
+   before issue 20 (evaluated state by state, in CasADi's order from x_next alone, and/or with
+   the signaling fmax/fmin comparisons) or with libm's fmax/fmin calls; both codes without the
+   spool-at-rest fix (subnormal spool).  ``--callgrind`` adds each code's instructions per step (callgrind,
    libm included): repeatable where the clocks are not.
 3. ns per call of each exported controller step (``bench/controller_harness.c``).
 
@@ -159,6 +160,9 @@ def _export_variant(folder, snippet):
 SIGNALING_MINMAX = ("import pneucas.codegen.csource as c; c._INLINE.update({k: v.replace('isgreaterequal(x, y)', "
                     "'x >= y').replace('islessequal(x, y)', 'x <= y').replace('isnan(y)', 'y != y') "
                     "for k, v in c._INLINE.items()})")
+# The step as CasADi sorts it from x_next alone (state by state), as before issue 20.
+STATE_BY_STATE = ("import casadi as ca, pneucas.codegen.functions as f; f._by_stage = lambda g, name: ca.Function("
+                  "name, g.sx_in(), [g.call(g.sx_in())[-1]], g.name_in(), [g.name_out(g.n_out() - 1)], {'cse': True})")
 EXACT = "-DHW_EXACT_FLOWS"  # the hand-written step evaluates every nozzle, as the SPEC formula (and pneucas) do
 
 # label -> (generated-code snippet, hand-written defines).  The first is the target comparison:
@@ -167,7 +171,9 @@ PLANT_VARIANTS = {
     "shipped": ("", (EXACT,)),
     "hand-written skipping a resting spool's nozzles": ("", ()),
     "hand-written with the SPEC's two powers per nozzle": ("", (EXACT, "-DHW_SPEC_POWERS")),
+    "generated state by state (CasADi's order, before issue 20)": (STATE_BY_STATE, (EXACT,)),
     "generated with signaling fmax/fmin (before issue 20)": (SIGNALING_MINMAX, (EXACT,)),
+    "both of before issue 20": (STATE_BY_STATE + "\n" + SIGNALING_MINMAX, (EXACT,)),
     "no spool-at-rest fix in either (subnormal spool)": ("import pneucas.plant.valve as v; v.SPOOL_AT_REST = 0.0",
                                                          (EXACT, "-DHW_NO_SPOOL_REST")),
     "generated with CasADi's libm fmax/fmin calls": ("import pneucas.codegen.csource as c; c._INLINE.clear()", (EXACT,)),

@@ -376,6 +376,32 @@ def test_nozzle_is_evaluated_once_per_chamber_and_stage():
 
 
 
+
+def test_plant_step_is_evaluated_stage_by_stage_with_the_same_values():
+    """The exported step evaluates its RK4 stages one after the other (the speed-up of issue 20:
+    the powers of stage j + 1 come after all of stage j, not interleaved state by state) and
+    returns, bit for bit, what the step sorted from x_next alone returns: over 3000 random states
+    with either spool direction, choked and subsonic nozzles, both end stops and the deadband."""
+    f = make_export("plant").entries["step"].function
+    inner = [g for g in f.find_functions() if g.name() == "plant_step_stages"][0]
+    ids = [inner.instruction_id(k) for k in range(inner.n_instructions())]
+    outputs = [(k, inner.instruction_output(k)[0]) for k, op in enumerate(ids) if op == ca.OP_OUTPUT]
+    powers = [k for k, op in enumerate(ids) if op in (ca.OP_POW, ca.OP_CONSTPOW)]
+    stage_done = [max(k for k, j in outputs if j == stage) for stage in range(4)]
+    # two chambers x two powers per stage, and none of a later stage before a stage is complete
+    assert [sum(k < done for k in powers) for done in stage_done] == [4, 8, 12, 16]
+    plain = ca.Function("plain", inner.sx_in(), [inner.call(inner.sx_in())[-1]], {"cse": True})
+    assert op_counts(plain) == op_counts(f)
+    rng = np.random.default_rng(20)
+    n = 3000
+    X = np.column_stack([rng.uniform(-1.5e-3, 1.5e-3, n), rng.uniform(0.9e5, 5.2e5, n), rng.uniform(0.9e5, 5.2e5, n),
+                         rng.uniform(-2, 2, n), rng.uniform(-0.27, 0.27, n), rng.uniform(-2e-3, 2e-3, n)])
+    U = rng.uniform(-6, 6, n)
+    a = np.asarray(f.map(n)(X.T, U)).T
+    b = np.asarray(plain.map(n)(X.T, U)).T
+    assert np.all(np.isfinite(a)) and np.array_equal(a, b)
+
+
 QUIET_DRIVER = r"""
 #include <fenv.h>
 #include <math.h>

@@ -186,19 +186,36 @@ def _bake(f: ca.Function, values: dict[str, np.ndarray], name: str) -> ca.Functi
     return _function(name, [ins[i] for i in keep], outs, [f.name_in(i) for i in keep], f.name_out())
 
 
-def _rk4(rhs, x, w, h):
+def _rk4(rhs, x, w, h, stages=None):
     """Classical RK4 of ``rhs(x, w)`` over ``h`` with ``w`` held; the operations of
-    :func:`pneucas.integrate.rk4_step` in the same order, so the values agree to the last bit."""
+    :func:`pneucas.integrate.rk4_step` in the same order, so the values agree to the last bit.
+    ``stages``, if given, is a list that receives ``k1, k2, k3, k4`` (for :func:`_by_stage`)."""
     k1 = rhs(x, w)
     k2 = rhs(x + h / 2 * k1, w)
     k3 = rhs(x + h / 2 * k2, w)
     k4 = rhs(x + h * k3, w)
+    if stages is not None:
+        stages += [k1, k2, k3, k4]
     return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def _by_stage(f: ca.Function, name: str) -> ca.Function:
+    """``f``'s last output alone, as a Function ``name`` that evaluates ``f`` in ``f``'s order.
+
+    ``f`` (SX) returns the RK4 stages ``k1..k4`` first and the step last.  CasADi sorts an SX
+    Function depth first from its outputs in order, so with the stages first the C code computes
+    the step stage by stage; from ``x_next`` alone it goes state by state through all four
+    stages, keeping far more values live across the ``pow``/``exp`` calls: 1.09x -> 1.0x the
+    hand-written step (bench/README.md).  The same operations on the same operands: the values
+    do not change.  The stages are not stored (CasADi skips an output whose pointer is null)."""
+    ins = [ca.MX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
+    return ca.Function(name, ins, [f(*ins)[-1]], f.name_in(), [f.name_out(f.n_out() - 1)])
 
 
 def op_counts(f: ca.Function) -> Counter:
     """CasADi operations of an SX Function by kind (``"OP_MUL"`` -> count), without the
-    input/output/constant loads."""
+    input/output/constant loads; an MX Function (:func:`_by_stage`) is counted expanded."""
+    f = f.expand() if f.is_a("MXFunction") else f
     names = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
     c = Counter(names.get(f.instruction_id(k), str(f.instruction_id(k))) for k in range(f.n_instructions()))
     for k in ("OP_INPUT", "OP_OUTPUT", "OP_CONST", "OP_PARAMETER"):
@@ -214,14 +231,14 @@ def _check_dt(dt):
 
 # -- plant --------------------------------------------------------------------------------------
 
-def _plant_functions(friction: str, h, flow_model: str = "nozzle"):
-    """``(step, outputs)`` over symbols ``x, u, p`` (and ``h`` when it is a symbol)."""
+def _plant_functions(friction: str, h, flow_model: str = "nozzle", stages=None):
+    """``(step, outputs)`` over symbols ``x, u, p`` (and ``h`` when it is a symbol); ``stages``: see :func:`_rk4`."""
     plant = build_plant(friction, flow_model)
     x, u = ca.SX.sym("x", 6), ca.SX.sym("u")
     p, ns = symbolic()
     w = ca.vertcat(u, p)
     rhs = lambda xs, ws: plant.f(xs, ws[0], ws[1:])  # noqa: E731
-    x_next = _rk4(rhs, x, w, h)
+    x_next = _rk4(rhs, x, w, h, stages)
     y = ca.vertcat(*plant.h(x, u, p), measured_acceleration(x, ns, friction))
     return x, u, p, x_next, y
 
@@ -239,15 +256,18 @@ def plant_export(params: Params | None = None, friction: str = "lugre", dt: floa
     params = Params.canonical() if params is None else params
     dt = _check_dt(dt)
     h = ca.SX.sym("h") if step_input else dt
-    x, u, p, x_next, y = _plant_functions(friction, h, params.flow_model)
+    stages = []
+    x, u, p, x_next, y = _plant_functions(friction, h, params.flow_model, stages)
     ins, names = [x, u, p], ["x", "u", "p"]
     if step_input:
         ins, names = ins + [h], names + ["h"]
-    step = _function(f"{name}_step_casadi", ins, [x_next], names, ["x_next"])
+    stage_names = [f"k{i + 1}" for i in range(len(stages))]
+    step = _function(f"{name}_step_stages", ins, [*stages, x_next], names, [*stage_names, "x_next"])
     out = _function(f"{name}_outputs_casadi", [x, u, p], [y], ["x", "u", "p"], ["y"])
     if not params_input:
-        step = _bake(step, {"p": params.vector()}, f"{name}_step_casadi")
+        step = _bake(step, {"p": params.vector()}, f"{name}_step_stages")
         out = _bake(out, {"p": params.vector()}, f"{name}_outputs_casadi")
+    step = _by_stage(step, f"{name}_step_casadi")
     x_el = _elements(STATES, _STATE_DOCS)
     u_arg = Arg("u", "commanded voltage, held over the step (limited to +-u_max, then the deadband applies)",
                 (Element("u", "V"),))
