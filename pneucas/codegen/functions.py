@@ -204,10 +204,12 @@ def _by_stage(f: ca.Function, name: str) -> ca.Function:
 
     ``f`` (SX) returns the RK4 stages ``k1..k4`` first and the step last.  CasADi sorts an SX
     Function depth first from its outputs in order, so with the stages first the C code computes
-    the step stage by stage; from ``x_next`` alone it goes state by state through all four
-    stages, keeping far more values live across the ``pow``/``exp`` calls: 1.09x -> 1.0x the
-    hand-written step (bench/README.md).  The same operations on the same operands: the values
-    do not change.  The stages are not stored (CasADi skips an output whose pointer is null)."""
+    the step stage by stage; from ``x_next`` alone it goes state by state, each state's chain
+    through all four stages, with the stages' nozzles and friction interleaved.  Measured on the
+    plant step: 1.10x -> 1.02x the hand-written step (bench/README.md), although it executes 4 %
+    more instructions (the copies of this MX wrapper, the null tests of the stage outputs).
+    The same operations on the same operands: the values do not change.  The stages are not
+    stored (CasADi skips an output whose pointer is null)."""
     ins = [ca.MX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
     return ca.Function(name, ins, [f(*ins)[-1]], f.name_in(), [f.name_out(f.n_out() - 1)])
 
