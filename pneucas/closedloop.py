@@ -27,7 +27,7 @@ import casadi as ca
 import numpy as np
 
 from .controllers import design
-from .controllers.base import measured_acceleration
+from .controllers.base import check_design_valve, measured_acceleration
 from .controllers.sampled import SampledController, build_controller
 from .controllers.sampled import rows as _rows
 from .gains import OBSERVER_DEFAULTS, Gains, initial_estimates
@@ -80,6 +80,7 @@ class ClosedLoop:
         window holds the first reading of the plant's initial position (the rig at rest,
         noise-free); no command is pending.
         """
+        check_design_valve(controller_params)  # the laws' (5.17) is the nozzle: an ISO 6358 model is refused
         x0 = plant_params.initial_state()
         init = initial_estimates(gains, controller_params) | {"u_valve": 0.0, "phase": 0.0}
         x_m0 = self.sensors.quantize(x0[4])

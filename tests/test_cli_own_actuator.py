@@ -97,3 +97,18 @@ def test_verify_reports_the_files_envelope(run_main, tmp_path):
     report = json.loads((tmp_path / "v.json").read_text())
     assert report["envelope"]["P1"] == [101325.0, 701325.0] and report["envelope"]["x_p"] == [-0.1, 0.1]
     assert "envelope: |v_p| <=" in out
+
+
+def test_an_iso6358_controller_model_is_refused_with_the_equivalent_nozzle(run_main, tmp_path):
+    """The laws' (5.17) is the nozzle: an ISO 6358 design model is refused (never silently the
+    nozzle), naming the nozzle with the same choked flow: for the canonical ISO data C = 3.9394e-8
+    (canonical.toml: the nozzle's choked flow) that is the canonical C_d w = 0.7 x 0.0226 m."""
+    iso = _write(tmp_path, "iso.toml", '[valve]\nflow_model = "iso6358"\n')
+    argv = ["simulate", "--controller", "smc", "--trajectory", "ramp", "--duration", "1", "--params", iso]
+    rc, out, err = run_main(argv + ["--out", tmp_path / "a.csv"])
+    message = _one_line(err)
+    assert rc == 2 and "flow_model = 'iso6358' is not supported by the laws" in message
+    assert f"C_d w = {0.7 * 0.0226:.4g} m" in message and not (tmp_path / "a.csv").exists()
+    nozzle = _write(tmp_path, "model.toml", "")  # the plant stays ISO 6358, the law's model the nozzle
+    rc, out, err = run_main(argv + ["--controller-params", nozzle, "--out", tmp_path / "b.csv"])
+    assert rc == 0 and (tmp_path / "b.csv").exists(), err

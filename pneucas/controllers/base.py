@@ -51,6 +51,7 @@ import numpy as np
 from ..plant import chamber, flow, valve
 
 __all__ = ["Measurement", "LawResult", "AreaRatios", "area_ratios", "load_pressure", "model_acceleration",
+           "check_design_valve",
            "pneumatic_terms", "control_gain", "valve_command", "measured_acceleration"]
 
 
@@ -112,6 +113,25 @@ def model_acceleration(m: Measurement, F_hat, p: SimpleNamespace):
     """Model acceleration ``(A2 P_L - F_hat)/M`` (m/s^2): (2.22) with the friction estimate
     ``F_hat``, as in (5.29) and (5.134) with ``P_Delta A`` -> ``P_L A2``."""
     return (load_pressure(m, p) * p.A2 - F_hat) / p.M
+
+
+def check_design_valve(p) -> None:
+    """Refuse a controller model whose valve is not the nozzle of (5.17).
+
+    The laws' ``b`` (5.17) is built on the isentropic nozzle (``C_d``, ``w``); an ISO 6358 model
+    (``flow_model = "iso6358"``) would be silently replaced by a nozzle it does not describe.
+    The message gives the nozzle with the same choked flow at full opening,
+    ``C_d w = C rho0 sqrt(T0) / (x_v_max sqrt(r/R (2/(r+1))^((r+1)/(r-1))))``, as a starting point.
+
+    Raises ``ValueError`` (one line) for ``p.flow_model != "nozzle"``.
+    """
+    if p.flow_model == "nozzle":
+        return
+    choked = np.sqrt(p.r / p.R * (2 / (p.r + 1)) ** ((p.r + 1) / (p.r - 1)))
+    cdw = p.C * flow.RHO0_ISO * np.sqrt(flow.T0_ISO) / (p.x_v_max * choked)
+    raise ValueError(f"controller model: valve.flow_model = {p.flow_model!r} is not supported by the laws, whose design "
+                     f"valve (5.17) is the nozzle: give --controller-params a file with flow_model = \"nozzle\" and "
+                     f"your valve's C_d, w (the nozzle with this valve's choked flow has C_d w = {cdw:.4g} m)")
 
 
 def pneumatic_terms(m: Measurement, p: SimpleNamespace):
