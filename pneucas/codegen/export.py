@@ -40,6 +40,11 @@ class ExportResult:
     export: Export
 
 
+def _sx(f: ca.Function) -> ca.Function:
+    """``f`` as an SX Function (the plant step is an MX wrapper, ``functions._by_stage``): its instructions are the C's."""
+    return f.expand() if f.is_a("MXFunction") else f
+
+
 def make_export(kind: str, controller: str | None = None, gains: Gains | None = None, params: Params | None = None,
                 *, name: str | None = None, **options) -> Export:
     """Build the :class:`~pneucas.codegen.functions.Export` of ``kind`` ("controller", "plant",
@@ -135,7 +140,7 @@ def _texts(export: Export, duration: float) -> dict[str, str]:
     manifest = {
         "pneucas": __version__, "casadi": ca.__version__, "kind": export.kind, "name": n,
         "configuration": export.info,
-        "functions": {e.function.name(): {"n_instructions": e.function.n_instructions(),
+        "functions": {e.function.name(): {"n_instructions": _sx(e.function).n_instructions(),
                                           "operations": dict(sorted(op_counts(e.function).items()))}
                       for e in list(export.entries.values()) + list(export.example.values())},
         "files": {k: hashlib.sha256(v.encode()).hexdigest() for k, v in sorted(texts.items())},
