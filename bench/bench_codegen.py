@@ -171,7 +171,7 @@ PLANT_VARIANTS = {
     "shipped": ("", (EXACT,)),
     "hand-written skipping a resting spool's nozzles": ("", ()),
     "hand-written with the SPEC's two powers per nozzle": ("", (EXACT, "-DHW_SPEC_POWERS")),
-    "generated state by state (CasADi's order, before issue 20)": (STATE_BY_STATE, (EXACT,)),
+    "generated state by state (before issue 20)": (STATE_BY_STATE, (EXACT,)),
     "generated with signaling fmax/fmin (before issue 20)": (SIGNALING_MINMAX, (EXACT,)),
     "both of before issue 20": (STATE_BY_STATE + "\n" + SIGNALING_MINMAX, (EXACT,)),
     "no spool-at-rest fix in either (subnormal spool)": ("import pneucas.plant.valve as v; v.SPOOL_AT_REST = 0.0",
