@@ -402,6 +402,21 @@ def test_plant_step_is_evaluated_stage_by_stage_with_the_same_values():
     assert np.all(np.isfinite(a)) and np.array_equal(a, b)
 
 
+
+def test_by_stage_returns_the_last_output_whole_with_or_without_stages():
+    """functions._by_stage keeps the last output as a whole vector, also for a step built without
+    stages (one output): f(x) = (x + 1, 2 x) gives 2 x; g(x) = 3 x gives 3 x."""
+    from pneucas.codegen.functions import _by_stage
+
+    x = ca.SX.sym("x", 3)
+    v = np.array([1.0, -2.0, 0.5])
+    two = _by_stage(ca.Function("f", [x], [x + 1, 2 * x], ["x"], ["k1", "x_next"]), "two")
+    three = _by_stage(ca.Function("g", [x], [3 * x], ["x"], ["x_next"]), "three")
+    assert two.name_out() == three.name_out() == ["x_next"]
+    assert np.array_equal(np.asarray(two(v)).ravel(), [2.0, -4.0, 1.0])
+    assert np.array_equal(np.asarray(three(v)).ravel(), [3.0, -6.0, 1.5])
+
+
 QUIET_DRIVER = r"""
 #include <fenv.h>
 #include <math.h>

@@ -211,7 +211,7 @@ def _by_stage(f: ca.Function, name: str) -> ca.Function:
     The same operations on the same operands: the values do not change.  The stages are not
     stored (CasADi skips an output whose pointer is null)."""
     ins = [ca.MX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
-    return ca.Function(name, ins, [f(*ins)[-1]], f.name_in(), [f.name_out(f.n_out() - 1)])
+    return ca.Function(name, ins, [f.call(ins)[-1]], f.name_in(), [f.name_out(f.n_out() - 1)])
 
 
 def op_counts(f: ca.Function) -> Counter:
