@@ -28,6 +28,7 @@ from ._toml import finite_real, read_toml
 from .controllers import design
 
 __all__ = ["Gains", "GainError", "load_gains", "save_gains", "shipped", "initial_estimates", "observer_start",
+           "carried", "carry_ratios", "CarryRatios", "CARRY_RULES",
            "SHIPPED_DIR", "OPTIONS", "OBSERVER_DEFAULTS", "OBSERVER_KEYS", "THESIS_OBSERVER_START"]
 
 SHIPPED_DIR = Path(__file__).with_name("data") / "gains"
@@ -250,3 +251,126 @@ def shipped(controller: str, which: str = "thesis") -> Gains:
     if not path.exists():
         raise GainError(f"no shipped gain set {which!r} for {controller!r}")
     return load_gains(path, controller)
+
+
+@dataclass(frozen=True)
+class CarryRatios:
+    """Target-over-source ratios of the scales a gain's unit is made of (see :func:`carried`).
+
+    ``length`` ``L_t/L_s``: every length and velocity of the motion (references scaled to the
+    stroke, at the same times); ``mass`` ``M_t/M_s``; ``mass_per_area`` ``(M/A2)_t/(M/A2)_s``
+    (kg/m^2, ``A2`` being the area every law uses: the force is ``A2 P_L``); ``bristle``
+    ``g0_t/g0_s`` with ``g0 = g(0) = F_S/sigma0`` (m, the presliding deflection of (3.10));
+    ``stribeck`` ``v_s`` ratio; ``deadband`` ``u_db`` ratio (``None`` when the source has no
+    deadband).  Each is exactly 1.0 when source and target have the same values.
+    """
+
+    length: float
+    mass: float
+    mass_per_area: float
+    bristle: float
+    stribeck: float
+    deadband: float | None
+
+
+def carry_ratios(source, target) -> CarryRatios:
+    """:class:`CarryRatios` from the ``source`` cylinder to the ``target`` (two :class:`~pneucas.params.Params`)."""
+    s, t = source, target
+    return CarryRatios(length=t.L / s.L, mass=t.M / s.M, mass_per_area=(t.M / t.A2) / (s.M / s.A2),
+                       bristle=(t.F_S / t.sigma0) / (s.F_S / s.sigma0), stribeck=t.v_s / s.v_s,
+                       deadband=t.u_db / s.u_db if s.u_db > 0 else None)
+
+
+CARRY_RULES = {
+    # name: (unit, factor of CarryRatios r, why).  Time is not scaled: every rate (1/s) carries unchanged.
+    "smc": {
+        "lam": ("1/s", lambda r: 1.0, "surface bandwidth (5.28)"),
+        "eta": ("Pa/s", lambda r: r.mass_per_area * r.length,
+                "k_s = (A2/M) eta/phi (1/s) kept: the layer's reaching rate"),
+        "phi": ("m/s^2", lambda r: r.length, "boundary layer on s, an acceleration (5.39)"),
+    },
+    "cascade": {
+        "k_p": ("1/s", lambda r: 1.0, "pressure-loop rate (5.54)"),
+        "K_D": ("N s/m", lambda r: r.mass, "K_D/M (1/s) kept: the damping of s' in (5.48)"),
+        "lam": ("1/s", lambda r: 1.0, "(5.49)"),
+    },
+    "backstepping": {k: ("1/s", lambda r: 1.0, "decay rate of (5.68)-(5.80)") for k in ("k1", "k2", "k3")},
+    "dabsmc": {
+        **{k: ("1/s", lambda r: 1.0, "decay rate of (5.131), (5.124)") for k in ("k1", "k2", "k3")},
+        "Gamma1": ("Pa/m", lambda r: r.mass_per_area,
+                   "(A2/M) Gamma1 (1/s^2) kept: on s = 0 it adds to the e1 coupling of e2' (5.118)"),
+        "Gamma2": ("Pa s/m", lambda r: r.mass_per_area, "(A2/M) Gamma2 (1/s) kept: it adds to k2 on s = 0"),
+        "Gamma3": ("1/s", lambda r: 1.0, "acceleration-observer rate (5.134)"),
+        "eta": ("Pa/s", lambda r: r.mass_per_area * r.length,
+                "s (Pa) scales as (M/A2) L: the reaching time s/eta of (5.124) kept"),
+        "gamma0": ("m^2 s^2/kg^2", lambda r: r.bristle**2 / r.mass**2,
+                   "adaptation rate z0^2/(gamma0 M^2 k2) of (5.109) kept, z0 ~ F_S/sigma0"),
+        "gamma1": ("m^2/kg^2", lambda r: r.length**2 / r.mass**2,
+                   "adaptation rate v^2/(gamma1 M^2 k2) of (5.110) kept, (|v|/g) z1 ~ v ~ L"),
+        "gamma12": ("m^2/kg^2", lambda r: r.length**2 / r.mass**2,
+                    "adaptation rate v^2/(gamma12 M^2 k2) of (5.111) kept, v ~ L"),
+    },
+}
+"""How :func:`carried` rescales each gain: unit, factor, and the quantity it keeps."""
+
+
+def carried(gains: Gains, source, target) -> Gains:
+    """``gains``, designed for the ``source`` cylinder, rescaled to the ``target`` so that the
+    closed-loop error dynamics keep their time constants (``docs/gains.md`` section 6).
+
+    Time is not scaled and the motions are assumed scaled to the stroke (references in
+    proportion to ``L``, at the same times), so errors in m scale with ``L``, velocity errors
+    in m/s with ``L``, and the pressure-type errors (``e3``, ``s`` of backstepping and DAB-SMC)
+    with ``(M/A2) L`` (``alpha2`` (5.74)/(5.106)).  Each gain keeps the rate it sets
+    (:data:`CARRY_RULES`): gains in 1/s unchanged; ``Gamma1``, ``Gamma2`` by ``M/A2``;
+    switching/reaching gains ``eta`` (Pa/s) and SMC's layer ``phi`` by ``(M/A2) L`` and ``L``;
+    cascade's ``K_D`` by ``M``; the adaptation gains of (5.109)-(5.111) by the bristle scale
+    ``g0 = F_S/sigma0``, ``L`` and ``M`` (their closed-loop rates ``z0^2/(gamma0 M^2 k2)`` and
+    ``v^2/(gamma M^2 k2)`` kept).  Options: ``deadband_width`` (V) by ``u_db`` (the residual
+    deadband keeps its fraction of ``u_db``), ``k_sm`` (s/m) by ``1/v_s`` (the smoothing (6.7)
+    keeps its width relative to the Stribeck curve), ``v_smooth`` (m/s) by ``g0`` (it enters
+    only through the rate floor ``v_smooth/g(0)`` (1/s) of ``|v|/g``).  ``[initial]`` estimates
+    keep their ratio to the model's ``sigma0``, ``sigma1``, ``sigma1 + sigma2``; ``[observer]``
+    ``P1_hat0``, ``P2_hat0`` keep their offset as a fraction of the chamber's initial gauge
+    pressure (as :func:`observer_start`).  Options without a unit are unchanged.
+
+    Exactly invariant: on a cylinder that is the source with pressures, lengths, volumes,
+    orifice gradient, friction forces and ``v_s`` scaled by one factor (areas and mass kept),
+    SMC, cascade, backstepping and DAB-SMC with the carried gains produce the same command and
+    normalized error (tested).  What no gain can carry: the law's fixed couplings, e.g.
+    DAB-SMC's observer injections ``e2/M`` (5.107)-(5.108), whose loop rates ``|v|/g(v)`` and
+    ``sigma0/M`` are the target's own physics.  Carrying to the same cylinder returns the
+    same numbers bit for bit (every factor is exactly 1.0).
+
+    Raises :class:`GainError` (one line) when a value has no scale to carry it by (a
+    ``deadband_width`` with a source without deadband, an initial ``sigma1_hat`` with a source
+    ``sigma1 = 0``).
+    """
+    r = carry_ratios(source, target)
+    values = {k: v * CARRY_RULES[gains.controller][k][1](r) for k, v in gains.values.items()}
+    options = dict(gains.options)
+    if options.get("deadband_width", 0.0) > 0:
+        if r.deadband is None:
+            raise GainError(f"options.deadband_width: {options['deadband_width']!r} V cannot be carried: the source "
+                            "cylinder has no deadband (u_db = 0) to scale it by")
+        options["deadband_width"] *= r.deadband
+    if "k_sm" in options:
+        options["k_sm"] /= r.stribeck
+    if "v_smooth" in options:
+        options["v_smooth"] *= r.bristle
+    model = {"sigma0_hat": lambda p: p.sigma0, "sigma1_hat": lambda p: p.sigma1,
+             "sigma12_hat": lambda p: p.sigma1 + p.sigma2}
+    initial = {}
+    for name, value in gains.initial.items():
+        nominal = model[name](source)
+        if nominal == 0:
+            raise GainError(f"initial.{name}: {value!r} cannot be carried: the source cylinder's nominal value is 0")
+        initial[name] = value * (model[name](target) / nominal)
+    observer = dict(gains.observer)
+    for key, P0 in (("P1_hat0", lambda p: p.P1_0), ("P2_hat0", lambda p: p.P2_0)):
+        if key in observer:
+            # P_hat0_t = P0_t - delta (P0_t - P_atm_t)/(P0_s - P_atm_s), delta = P0_s - P_hat0_s, written as
+            # an increment on P_hat0_s so that the same cylinder gives P_hat0_s bit for bit
+            delta, ratio = P0(source) - observer[key], (P0(target) - target.P_atm) / (P0(source) - source.P_atm)
+            observer[key] = observer[key] + (P0(target) - P0(source)) - delta * (ratio - 1.0)
+    return Gains(gains.controller, values, options, initial, observer, gains.label)
