@@ -60,7 +60,9 @@ class Scenario:
 
     ``gains`` default to the shipped thesis set of ``controller``; ``controller_params`` (the
     controller's nominal model) to the canonical parameters; ``backend`` as in
-    :func:`pneucas.simulate.simulate_closed_loop` (default "compiled", VM if no compiler).
+    :func:`pneucas.simulate.simulate_closed_loop` (default "compiled", VM if no compiler);
+    ``substeps`` the plant's sub-steps per ``dt`` (``None``: the fewest stable ones; each draw
+    runs with the step :func:`pneucas.plant.step.plan` chooses for its parameters).
     """
 
     controller: str
@@ -73,6 +75,7 @@ class Scenario:
     gains: Gains | None = None
     controller_params: Params | None = None
     backend: str | None = "compiled"
+    substeps: int | None = None
 
     def __post_init__(self):
         from .simulate import step_count
@@ -86,11 +89,13 @@ class Scenario:
         step_count(self.duration, self.dt)
         self.closed_loop()  # validates the configuration names now, not in a worker
 
-    def closed_loop(self):
-        """The :class:`~pneucas.closedloop.ClosedLoop` of this scenario (cached)."""
+    def closed_loop(self, step=None):
+        """The :class:`~pneucas.closedloop.ClosedLoop` of this scenario (cached) with the plant
+        step ``step`` (:class:`~pneucas.plant.step.StepPlan`; default plain RK4)."""
         from .closedloop import build_closed_loop
+        from .plant.step import RK4
 
-        return build_closed_loop(*self._config()[:-1])
+        return build_closed_loop(*self._config()[:-1], step=RK4 if step is None else step)
 
     def _config(self) -> tuple:
         alpha = (OBSERVER_DEFAULTS | self.gains.observer)["alpha"]
@@ -203,7 +208,8 @@ def run_batch(scenario: Scenario, draws: Sequence[Draw | Params], executor: cf.E
 
     Returns
     -------
-    BatchResult; a run that leaves the physical domain is marked failed, not raised.
+    BatchResult; a run that leaves the physical domain, or whose parameters no plant step
+    makes stable (:func:`pneucas.plant.step.plan`), is marked failed, not raised.
 
     Examples
     --------
@@ -225,22 +231,34 @@ def run_batch(scenario: Scenario, draws: Sequence[Draw | Params], executor: cf.E
         raise ValueError(f"workers: expected a positive integer, got {workers!r}")
     if chunksize is not None and not (isinstance(chunksize, int) and chunksize >= 1):
         raise ValueError(f"chunksize: expected a positive integer, got {chunksize!r}")
+    from .plant.step import plan
+
     n_workers = workers or os.cpu_count() or 1
     compiled = use_compiled(scenario.backend)
     size = chunksize or max(1, math.ceil(len(draws) / (4 * n_workers)))
-    chunks = [draws[i:i + size] for i in range(0, len(draws), size)]
+    rows: list = [None] * len(draws)
+    groups: dict = {}  # each draw runs with its own plant step, as simulate_closed_loop would run it
+    for i, d in enumerate(draws):
+        try:
+            groups.setdefault(plan(d.params, scenario.dt, scenario.friction, scenario.substeps), []).append(i)
+        except ValueError as exc:  # no stable step for this draw: a failed run, named
+            rows[i] = (None, str(exc))
+    chunks = [(step, idx[k:k + size]) for step, idx in groups.items() for k in range(0, len(idx), size)]
     t0 = time.perf_counter()
     own = executor is None
     if own:
         executor = (cf.ThreadPoolExecutor if compiled else cf.ProcessPoolExecutor)(max_workers=n_workers)
     try:
-        futures = [executor.submit(_run_chunk, scenario, chunk, compiled) for chunk in chunks]
+        futures = {executor.submit(_run_chunk, scenario, [draws[i] for i in idx], compiled, step): idx
+                   for step, idx in chunks}
         if progress is not None:
-            sizes, done = dict(zip(futures, map(len, chunks))), 0
+            done = sum(r is not None for r in rows)
             for f in cf.as_completed(futures):
-                done += sizes[f]
+                done += len(futures[f])
                 progress(done, len(draws))
-        rows = [row for f in futures for row in f.result()]
+        for f, idx in futures.items():
+            for i, row in zip(idx, f.result()):
+                rows[i] = row
     finally:
         if own:
             executor.shutdown()
@@ -252,18 +270,18 @@ def run_batch(scenario: Scenario, draws: Sequence[Draw | Params], executor: cf.E
 
 # -- the work unit (module level, so that process pools and clusters can pickle it) ---------------
 
-def _prepared(scenario: Scenario, compiled: bool):
+def _prepared(scenario: Scenario, compiled: bool, step):
     config = scenario._config()
-    return _prepared_config(config[:5] + (tuple(sorted(config[5].items())),) + config[6:], compiled)
+    return _prepared_config(config[:5] + (tuple(sorted(config[5].items())),) + config[6:], compiled, step)
 
 
 @functools.lru_cache(maxsize=8)
-def _prepared_config(config: tuple, compiled: bool):
+def _prepared_config(config: tuple, compiled: bool, step):
     from .closedloop import build_closed_loop
     from .simulate import step_count
 
     *names, options, alpha, dt, duration = config
-    cl = build_closed_loop(*names, dict(options), alpha, dt)
+    cl = build_closed_loop(*names, dict(options), alpha, dt, step=step)
     n = step_count(duration, dt)
     t = np.arange(n + 1) * dt
     if compiled:
@@ -279,10 +297,10 @@ def _prepared_config(config: tuple, compiled: bool):
     return cl, t, runner
 
 
-def _run_chunk(scenario: Scenario, chunk: list[Draw], compiled: bool) -> list[tuple[dict | None, str]]:
+def _run_chunk(scenario: Scenario, chunk: list[Draw], compiled: bool, step) -> list[tuple[dict | None, str]]:
     from .simulate import check_trajectory
 
-    cl, t, runner = _prepared(scenario, compiled)
+    cl, t, runner = _prepared(scenario, compiled, step)
     pc = scenario.controller_params.vector()
     sig = {name: i for i, name in enumerate(cl.signals)}
     out = []

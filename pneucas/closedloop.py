@@ -1,6 +1,8 @@
 """Closed loop: plant + sampled controller + the rig's sensors as one RK4 step Function.
 
-Sampling (SPEC §2, §5).  The plant is integrated by RK4 at ``dt``.  Every ``K = sample_time/dt``
+Sampling (SPEC §2, §5).  The plant is integrated by RK4 at ``dt`` (or, for a stiff seal, the
+step and sub-steps of :func:`pneucas.plant.step.plan`, SPEC §6: ``step``; the controller, its
+sampling and the held command do not change).  Every ``K = sample_time/dt``
 steps the rig samples it (:mod:`pneucas.sensors`: quantized, noisy position; measured or
 observed pressures; true or regression velocity and acceleration) and the controller
 (:mod:`pneucas.controllers.sampled`) computes a command from the sample, advancing its own
@@ -31,9 +33,10 @@ from .controllers.base import check_design_valve, measured_acceleration
 from .controllers.sampled import SampledController, build_controller
 from .controllers.sampled import rows as _rows
 from .gains import OBSERVER_DEFAULTS, Gains, initial_estimates
-from .integrate import horizon, rk4_step
+from .integrate import horizon
 from .params import Params, symbolic
 from .plant import STATES, build_plant, equations
+from .plant.step import RK4, StepPlan, plant_step
 from .references import reference
 from .sensors import IDEAL, Sensors
 
@@ -53,13 +56,14 @@ class ClosedLoop:
         (:attr:`controller`), then the rig's: the commands in the delay line ``u_delay*`` and,
         when ``K > 1``, the command at the valve ``u_valve`` and the sample phase ``phase``.
     signals : names of :attr:`outputs`'s rows (logged at every step).
-    step : ``(X, t, p_plant, p_ctrl, g) -> X_next``, one RK4 step ``dt``.
+    step : ``(X, t, p_plant, p_ctrl, g) -> X_next``, one step ``dt`` (the plant by :attr:`plan`).
     outputs : ``(X, t, p_plant, p_ctrl, g) -> Y``, the logged signals at the step's start.
     law : ``(xi, m, g, p_ctrl) -> (u, xi_dot)``, the control law alone (``m`` in the order
         ``x_p, v_p, a_p, P1, P2`` and the reference with its three derivatives).
     controller : the sampled controller (law and estimators) the loop runs.
     sensors : the rig.
     dt : integration step, s.
+    plan : the plant's step scheme and sub-steps per ``dt``.
     """
 
     config: dict
@@ -71,6 +75,7 @@ class ClosedLoop:
     controller: SampledController
     sensors: Sensors
     dt: float
+    plan: StepPlan = RK4
 
     def initial_state(self, plant_params: Params, controller_params: Params, gains: Gains) -> np.ndarray:
         """``X(0)``: the plant at ``plant_params``' initial state, the controller at rest.
@@ -102,12 +107,13 @@ class ClosedLoop:
 def build_closed_loop(controller: str, trajectory: str = "ramp", friction: str = "lugre",
                       compensation: str = "none", observer: str = "none", options: dict | None = None,
                       observer_alpha: float = OBSERVER_DEFAULTS["alpha"], dt: float = 1e-3,
-                      sensors: Sensors = IDEAL, flow_model: str = "nozzle") -> ClosedLoop:
+                      sensors: Sensors = IDEAL, flow_model: str = "nozzle", step: StepPlan = RK4) -> ClosedLoop:
     """Compose plant, sensors and controller; see the module docstring.
 
     ``options`` are the gain set's options (:data:`pneucas.gains.OPTIONS`); ``flow_model`` the
     plant's valve flow model (``Params.flow_model``; the controller's design model stays the
-    nozzle of (5.17)).  Cached per
+    nozzle of (5.17)); ``step`` the plant's scheme and sub-steps per ``dt``
+    (:func:`pneucas.plant.step.plan` for the plant's numbers).  Cached per
     configuration; the sensors' noise levels and seed are data, not structure, so rigs that
     differ only in them share the same Functions.
     """
@@ -119,26 +125,28 @@ def build_closed_loop(controller: str, trajectory: str = "ramp", friction: str =
         raise ValueError(f"sensors: expected a pneucas.sensors.Sensors, got {type(sensors).__name__}")
     reference(trajectory)  # validates the name
     build_plant(friction, flow_model)  # validates the names
+    if not isinstance(step, StepPlan):
+        raise ValueError(f"step: expected a pneucas.plant.step.StepPlan, got {type(step).__name__}")
     opts = tuple(sorted((options or {}).items()))
     return _loop(d.name, trajectory, friction, compensation, observer, opts, float(observer_alpha), float(dt), sensors,
-                 flow_model)
+                 flow_model, step)
 
 
 @functools.lru_cache(maxsize=256)
 def _loop(controller, trajectory, friction, compensation, observer, opts, alpha, dt, sensors,
-          flow_model) -> ClosedLoop:
+          flow_model, step) -> ClosedLoop:
     """One ClosedLoop per configuration and rig (so that caches keyed on it keep hitting)."""
     shape = sensors.replace(position_noise=float(sensors.position_noise > 0),
                             pressure_noise=float(sensors.pressure_noise > 0), seed=0, label="")
-    parts = _build(controller, trajectory, friction, compensation, observer, opts, alpha, dt, shape, flow_model)
+    parts = _build(controller, trajectory, friction, compensation, observer, opts, alpha, dt, shape, flow_model, step)
     config = dict(controller=controller, trajectory=trajectory, friction=friction, compensation=compensation,
                   observer=observer, options=dict(opts), observer_alpha=alpha, sensors=sensors,
-                  flow_model=flow_model)
-    return ClosedLoop(config, *parts, sensors, dt)
+                  flow_model=flow_model, step=step)
+    return ClosedLoop(config, *parts, sensors, dt, step)
 
 
 @functools.cache
-def _build(controller, trajectory, friction, compensation, observer, opts, alpha, dt, sensors, flow_model):
+def _build(controller, trajectory, friction, compensation, observer, opts, alpha, dt, sensors, flow_model, step):
     K = sensors.ratio(dt)
     ctrl = build_controller(controller, compensation, observer, dict(opts), alpha, sensors, K * dt)
     n_x, n_c, D = len(STATES), len(ctrl.states), sensors.delay
@@ -176,7 +184,7 @@ def _build(controller, trajectory, friction, compensation, observer, opts, alpha
     xs, us = ca.SX.sym("x", n_x), ca.SX.sym("u")
     plant_rhs = ca.Function("plant_rhs", [xs, ca.SX.sym("t"), ca.vertcat(us, pp)],
                             [build_plant(friction, flow_model).f(xs, us, pp)], ["x", "t", "w"], ["xdot"])
-    x_next = rk4_step(plant_rhs, dt)(x, tk[0], ca.vertcat(u_valve, pp))
+    x_next = plant_step(plant_rhs, step, dt, 1)(x, tk[0], ca.vertcat(u_valve, pp))
     ins, in_names = [X, tk, pp, pc, g], ["X", "t", "p_plant", "p_ctrl", "g"]
     step = ca.Function("closed_loop_step", ins, [ca.vertcat(x_next, c_new, rig_next)], in_names, ["X_next"])
 

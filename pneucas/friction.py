@@ -18,6 +18,7 @@ __all__ = [
     "lugre_g",
     "lugre_zdot",
     "lugre_force",
+    "lugre_z_exact",
     "smooth_abs",
     "soft_abs",
     "smooth_abs_rate",
@@ -48,6 +49,22 @@ def lugre_zdot(v, z, g):
 def lugre_force(v, z, zdot, sigma0, sigma1, sigma2):
     """LuGre friction force ``F_f = sigma0 z + sigma1 z' + sigma2 v`` (3.9)/(3.10), in N."""
     return sigma0 * z + sigma1 * zdot + sigma2 * v
+
+
+def lugre_z_exact(v, z, g, h):
+    """Bristle deflection after ``h`` s of (3.10) with ``v`` (m/s) and ``g`` (m) held, in m.
+
+    With ``v`` frozen, ``z' = v - a z`` with ``a = |v|/g = sigma0 |v| / (sigma0 g(v))`` (1/s) is
+    linear, so ``z(h) = z_ss + (z - z_ss) e^{-a h}``, ``z_ss = v/a = g sign(v)``; written as
+    ``z e^{-a h} + v h phi1(a h)``, ``phi1(x) = (1 - e^{-x})/x`` (``-expm1(-x)/x``, no
+    cancellation), which tends to ``z + v h`` as ``a -> 0`` (pre-sliding) without 0/0: below
+    ``x = 1e-10`` ``phi1 = 1 - x/2``, whose error ``x^2/6 < 2e-21`` is below one ulp.  Exact for
+    frozen ``v`` and unconditionally stable (``0 < e^{-a h} <= 1``); a pneucas scheme for the
+    stiff bristle state, not the thesis's (which integrates (3.10) by RK4).
+    """
+    x = ca.fabs(v) / g * h
+    phi1 = ca.if_else(x > 1e-10, -ca.expm1(-x) / ca.fmax(x, 1e-10), 1 - x / 2)
+    return z * ca.exp(-x) + v * h * phi1
 
 
 def smooth_abs(v, k_sm):

@@ -1,8 +1,9 @@
-"""Open-loop simulation of the plant with fixed-step RK4 (thesis §6.1).
+"""Open- and closed-loop simulation of the plant with a fixed step (thesis §6.1: RK4 at 1 ms).
 
-The whole horizon is one CasADi Function (``mapaccum`` over the RK4 step), built once per
+The whole horizon is one CasADi Function (``mapaccum`` over the step), built once per
 (input, friction model, step, horizon) and cached; parameters enter it as an input, so a new
-parameter set costs no rebuild.
+parameter set costs no rebuild.  The step is plain RK4 unless the parameters make it unstable
+(a stiff seal): :func:`pneucas.plant.step.plan` chooses the scheme and the sub-steps from them.
 """
 
 from __future__ import annotations
@@ -13,10 +14,11 @@ import casadi as ca
 import numpy as np
 
 from .inputs import HELD, HeldInput, open_loop_input
-from .integrate import horizon, rk4_step
+from .integrate import horizon
 from .params import Params
 from .plant import OUTPUTS, STATE_UNITS, STATES, build_plant
 from .plant.model import OUTPUT_UNITS
+from .plant.step import StepPlan, plan, plant_step
 from .references import check_within_stroke, reference
 from .result import SimResult, SimulationError
 
@@ -49,7 +51,7 @@ def step_count(duration: float, dt: float) -> int:
 
 
 @functools.cache
-def _open_loop_step(input_name: str, friction: str, dt: float, substeps: int, flow_model: str = "nozzle"):
+def _open_loop_step(input_name: str, friction: str, dt: float, step: StepPlan, flow_model: str = "nozzle"):
     plant = build_plant(friction, flow_model)
     x = ca.SX.sym("x", 6)
     t = ca.SX.sym("t")
@@ -57,25 +59,25 @@ def _open_loop_step(input_name: str, friction: str, dt: float, substeps: int, fl
     if input_name == HELD:  # a recorded command: the time input is the column [t; u_k], u_k held over the step
         tk, w = ca.SX.sym("t", 2), ca.SX.sym("w", 1 + p.shape[0])
         rhs = ca.Function("rhs", [x, t, w], [plant.f(x, w[0], w[1:])], ["x", "t", "w"], ["xdot"])
-        step = rk4_step(rhs, dt, substeps)(x, tk[0], ca.vertcat(tk[1], p))
-        return (ca.Function("held_step", [x, tk, p], [step], ["x", "t", "p"], ["x_next"]),
+        x_next = plant_step(rhs, step, dt, 1)(x, tk[0], ca.vertcat(tk[1], p))
+        return (ca.Function("held_step", [x, tk, p], [x_next], ["x", "t", "p"], ["x_next"]),
                 ca.Function("out", [x, tk, p], [ca.vertcat(*plant.h(x, tk[1], p))], ["x", "t", "p"], ["y"]))
     u = open_loop_input(input_name, t)
     rhs = ca.Function("rhs", [x, t, p], [plant.f(x, u, p)], ["x", "t", "p"], ["xdot"])
     out = ca.Function("out", [x, t, p], [ca.vertcat(*plant.h(x, u, p))], ["x", "t", "p"], ["y"])
-    return rk4_step(rhs, dt, substeps), out
+    return plant_step(rhs, step, dt, 0, "rk4_step"), out
 
 
 @functools.cache
-def _open_loop_functions(input_name: str, friction: str, dt: float, n: int, substeps: int, flow_model: str):
-    step, out = _open_loop_step(input_name, friction, dt, substeps, flow_model)
+def _open_loop_functions(input_name: str, friction: str, dt: float, n: int, step: StepPlan, flow_model: str):
+    step, out = _open_loop_step(input_name, friction, dt, step, flow_model)
     return horizon(step, n), out.map(n + 1)
 
 
 def check_trajectory(t: np.ndarray, X: np.ndarray, names=STATES, closed_loop: bool = False) -> None:
     """Raise :class:`SimulationError` at the first sample where a state is not finite or a
     pressure is not positive, naming the state, the time and the step; the hint says what to try
-    (``closed_loop``: a smaller dt only, as closed loops take no substeps)."""
+    (``closed_loop``: a smaller dt or the gains)."""
     pressures = [names.index(n) for n in ("P1", "P2") if n in names]
     if np.isfinite(X).all() and (X[pressures] > 0).all():
         return
@@ -93,7 +95,7 @@ def check_trajectory(t: np.ndarray, X: np.ndarray, names=STATES, closed_loop: bo
 
 
 def simulate_open_loop(input: str = "sine", params: Params | None = None, friction: str = "lugre",
-                       duration: float | None = None, dt: float = 1e-3, substeps: int = 1,
+                       duration: float | None = None, dt: float = 1e-3, substeps: int | None = None,
                        backend: str | None = None) -> SimResult:
     """Simulate the open-loop plant driven by ``u(t)`` of (6.1) or (6.2), or by a recorded command.
 
@@ -106,7 +108,9 @@ def simulate_open_loop(input: str = "sine", params: Params | None = None, fricti
     friction : "lugre" or "none".
     duration, dt : horizon and RK4 step, s (1 ms as in §6.1); ``duration`` ``None``: 20 s, or a
         recorded command's last ``t``.
-    substeps : RK4 sub-steps per ``dt`` (the input is still evaluated at the stage times).
+    substeps : sub-steps per ``dt`` (the input is still evaluated at the stage times); ``None``:
+        the fewest that make the step stable (:func:`pneucas.plant.step.plan`, which also
+        chooses plain RK4 or the split step for a stiff seal, and refuses an unstable step).
     backend : "vm" (CasADi VM) or "compiled" (generated C, built once and cached; VM with a
         notice when no C compiler exists); ``None``: ``$PNEUCAS_BACKEND``, else "vm".
         Both give the same numbers (:mod:`pneucas.codegen.compiled`).
@@ -118,7 +122,8 @@ def simulate_open_loop(input: str = "sine", params: Params | None = None, fricti
 
     Raises
     ------
-    ValueError for bad arguments; SimulationError if the run leaves the physical domain.
+    ValueError for bad arguments or a step no scheme makes stable; SimulationError if the run
+    leaves the physical domain.
 
     Examples
     --------
@@ -131,6 +136,7 @@ def simulate_open_loop(input: str = "sine", params: Params | None = None, fricti
     if duration is None:
         duration = input.end if held else 20.0
     n = step_count(duration, dt)
+    step = plan(params, dt, friction, substeps)
     t = np.arange(n + 1) * dt
     grid = t[None, :]
     if held:
@@ -142,11 +148,11 @@ def simulate_open_loop(input: str = "sine", params: Params | None = None, fricti
     from .codegen.compiled import compiled_trajectory, use_compiled
 
     if use_compiled(backend):
-        X, Y = compiled_trajectory(*_open_loop_step(structure, friction, float(dt), substeps, params.flow_model))(
+        X, Y = compiled_trajectory(*_open_loop_step(structure, friction, float(dt), step, params.flow_model))(
             x0, grid, [pv])
         check_trajectory(t, X)
     else:
-        run, out = _open_loop_functions(structure, friction, float(dt), n, substeps, params.flow_model)
+        run, out = _open_loop_functions(structure, friction, float(dt), n, step, params.flow_model)
         X = np.hstack([x0[:, None], np.asarray(run(x0, grid[:, :-1], pv))])
         check_trajectory(t, X)
         Y = np.asarray(out(X, grid, pv))
@@ -156,14 +162,15 @@ def simulate_open_loop(input: str = "sine", params: Params | None = None, fricti
     columns = STATES + ("F_f", "u") + tuple(extra)
     data = np.column_stack([X.T, Y[names.index("F_f")], u] + [Y[names.index(k)] for k in extra])
     units = dict(zip(STATES, STATE_UNITS)) | dict(zip(OUTPUTS, OUTPUT_UNITS)) | {"u": "V"}
-    info = dict(kind="open-loop", input=input, friction=friction, dt=dt, duration=duration, substeps=substeps)
+    info = dict(kind="open-loop", input=input, friction=friction, dt=dt, duration=duration, substeps=step.substeps,
+                scheme=step.scheme)
     return SimResult(t, columns, data, {c: units[c] for c in columns}, info)
 
 
 def simulate_closed_loop(controller: str, trajectory: str = "ramp", gains=None, params: Params | None = None,
                          friction: str = "lugre", compensation: str = "none", observer: str = "none",
                          duration: float = 20.0, dt: float = 1e-3, controller_params: Params | None = None,
-                         backend: str | None = None, sensors=None) -> SimResult:
+                         backend: str | None = None, sensors=None, substeps: int | None = None) -> SimResult:
     """Simulate a closed loop of chapter 6 (see :mod:`pneucas.closedloop` for the sampling).
 
     Parameters
@@ -181,6 +188,8 @@ def simulate_closed_loop(controller: str, trajectory: str = "ramp", gains=None, 
     observer : "none" or "pressure" (6.9).
     backend : "vm", "compiled" or ``None``, as for :func:`simulate_open_loop`.
     sensors : :class:`pneucas.sensors.Sensors` (default: the thesis's ideal feedback).
+    substeps : plant sub-steps per ``dt`` (the controller, its sampling and the held ``u``
+        unchanged), as for :func:`simulate_open_loop` (``None``: the fewest stable ones).
 
     Returns
     -------
@@ -201,9 +210,10 @@ def simulate_closed_loop(controller: str, trajectory: str = "ramp", gains=None, 
     n = step_count(duration, dt)
     reference(trajectory).check_horizon(duration)
     check_within_stroke(trajectory, params)
+    step = plan(params, dt, friction, substeps)
     alpha = gains.observer.get("alpha", 1.4)
     cl = build_closed_loop(controller, trajectory, friction, compensation, observer, gains.options, alpha, dt,
-                           IDEAL if sensors is None else sensors, flow_model=params.flow_model)
+                           IDEAL if sensors is None else sensors, flow_model=params.flow_model, step=step)
     t = np.arange(n + 1) * dt
     tk = cl.step_inputs(t)
     args = (params.vector(), pc.vector(), gains.vector())
@@ -223,7 +233,7 @@ def simulate_closed_loop(controller: str, trajectory: str = "ramp", gains=None, 
     check_trajectory(t, data.T, columns, closed_loop=True)
     info = dict(kind="closed-loop", controller=controller, trajectory=trajectory, friction=friction,
                 compensation=compensation, observer=observer, gains=gains.label, dt=dt, duration=duration,
-                sensors=cl.sensors.label)
+                sensors=cl.sensors.label, substeps=step.substeps, scheme=step.scheme)
     return SimResult(t, columns, data, {c: _unit(c) for c in columns}, info)
 
 

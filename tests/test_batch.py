@@ -121,8 +121,13 @@ def test_vm_backend_matches_serial_runs(draws, serial):
 
 
 def test_a_failed_run_is_reported_not_raised():
-    unstable = P.replace(tau=1e-5)  # the spool lag is far below the step: RK4 diverges
-    result = run_batch(Scenario("smc", duration=1.0), [P, unstable, P], workers=1)
-    assert result.ok.tolist() == [True, False, True]
-    assert result.errors[0] == "" and "x_v" in result.errors[1]
-    assert np.isnan(result.metrics["rms_e"][1]) and result.metrics["rms_e"][0] == result.metrics["rms_e"][2]
+    # the spool lag far below the step: plain RK4 needs 36 sub-steps, which the plan takes for that
+    # draw alone (the others keep one); at 1e-7 s no step is stable with 64: refused, marked failed
+    result = run_batch(Scenario("smc", duration=1.0), [P, P.replace(tau=1e-5), P, P.replace(tau=1e-7)], workers=1)
+    assert result.ok.tolist() == [True, True, True, False]
+    assert result.errors[3].startswith("valve.tau = 1e-07 s makes the 0.001 s step unstable with 64 sub-step(s)")
+    assert np.isnan(result.metrics["rms_e"][3]) and result.metrics["rms_e"][0] == result.metrics["rms_e"][2]
+    forced = run_batch(Scenario("smc", duration=1.0, substeps=1), [P, P.replace(tau=1e-5), P], workers=1)
+    assert forced.ok.tolist() == [True, False, True]
+    assert forced.errors[0] == "" and "valve.tau = 1e-05 s" in forced.errors[1] and "--substeps 36" in forced.errors[1]
+    assert np.isnan(forced.metrics["rms_e"][1]) and forced.metrics["rms_e"][0] == result.metrics["rms_e"][0]

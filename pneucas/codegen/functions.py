@@ -6,7 +6,8 @@ Three exports (SPEC §4 ``pneucas export``):
   signals and the reference, and the controller's internal state (adaptive estimates, the
   pressure observer) advanced over one sample period by RK4 with the measurements and ``u``
   held — exactly the sampling of :mod:`pneucas.closedloop`.
-* :func:`plant_export` — one RK4 step of the plant with ``u`` held over the step.
+* :func:`plant_export` — one RK4 step of the plant with ``u`` held over the step (for a stiff
+  seal the step and sub-steps :func:`pneucas.plant.step.plan` chooses, as the simulation).
 * :func:`closed_loop_export` — one sample of plant + controller (the simulation's own step
   Function) and the logged signals.
 
@@ -38,6 +39,7 @@ from ..params import Params, symbolic
 from ..sensors import IDEAL, Sensors
 from ..plant import OUTPUTS, STATES, build_plant
 from ..plant.model import OUTPUT_UNITS
+from ..plant.step import RK4, plan, plant_step
 from ..references import reference
 
 __all__ = ["Element", "Arg", "Entry", "Export", "controller_export", "plant_export", "closed_loop_export",
@@ -233,43 +235,57 @@ def _check_dt(dt):
 
 # -- plant --------------------------------------------------------------------------------------
 
-def _plant_functions(friction: str, h, flow_model: str = "nozzle", stages=None):
-    """``(step, outputs)`` over symbols ``x, u, p`` (and ``h`` when it is a symbol); ``stages``: see :func:`_rk4`."""
+def _plant_functions(friction: str, h, flow_model: str = "nozzle", stages=None, step=RK4):
+    """``(step, outputs)`` over symbols ``x, u, p`` (and ``h`` when it is a symbol: plain RK4 only);
+    ``stages``: see :func:`_rk4` (plain RK4 only: the split step gives none); ``step``: the
+    :class:`~pneucas.plant.step.StepPlan`, whose split step is the simulation's own Function."""
     plant = build_plant(friction, flow_model)
     x, u = ca.SX.sym("x", 6), ca.SX.sym("u")
     p, ns = symbolic()
     w = ca.vertcat(u, p)
-    rhs = lambda xs, ws: plant.f(xs, ws[0], ws[1:])  # noqa: E731
-    x_next = _rk4(rhs, x, w, h, stages)
+    if step == RK4:
+        x_next = _rk4(lambda xs, ws: plant.f(xs, ws[0], ws[1:]), x, w, h, stages)
+    elif isinstance(h, ca.SX):
+        raise ValueError(f"step_input: the plant needs the step {step.scheme!r} with {step.substeps} sub-step(s) "
+                         f"(stiff friction or end stop), built for a fixed h; export with a fixed dt")
+    else:
+        xs, ts, ws = ca.SX.sym("x", 6), ca.SX.sym("t"), ca.SX.sym("w", w.shape[0])
+        rhs = ca.Function("rhs", [xs, ts, ws], [plant.f(xs, ws[0], ws[1:])], ["x", "t", "w"], ["xdot"])
+        x_next = plant_step(rhs, step, h, 1)(x, 0, w)
     y = ca.vertcat(*plant.h(x, u, p), measured_acceleration(x, ns, friction))
     return x, u, p, x_next, y
 
 
 def plant_export(params: Params | None = None, friction: str = "lugre", dt: float = 1e-3, *,
-                 params_input: bool = False, step_input: bool = False, name: str = "plant") -> Export:
-    """The plant's RK4 step ``(x, u[, p][, h]) -> x_next`` and its outputs ``(x, u[, p]) -> y``.
+                 params_input: bool = False, step_input: bool = False, name: str = "plant",
+                 substeps: int | None = None) -> Export:
+    """The plant's step ``(x, u[, p][, h]) -> x_next`` and its outputs ``(x, u[, p]) -> y``.
 
     Parameters
     ----------
     params : parameters baked in (default canonical) or, with ``params_input``, the example's.
     friction : "lugre" or "none".
     dt : step length h in s (baked unless ``step_input``).
+    substeps : sub-steps per ``dt``; the step (plain RK4, or the split step of a stiff seal)
+        is :func:`pneucas.plant.step.plan`'s for ``params`` at ``dt`` (``None``: the fewest).
+        With ``params_input`` the C step is stable for ``params``' stiffness, not any other.
     """
     params = Params.canonical() if params is None else params
     dt = _check_dt(dt)
+    step = plan(params, dt, friction, substeps)
     h = ca.SX.sym("h") if step_input else dt
     stages = []
-    x, u, p, x_next, y = _plant_functions(friction, h, params.flow_model, stages)
+    x, u, p, x_next, y = _plant_functions(friction, h, params.flow_model, stages, step)
     ins, names = [x, u, p], ["x", "u", "p"]
     if step_input:
         ins, names = ins + [h], names + ["h"]
     stage_names = [f"k{i + 1}" for i in range(len(stages))]
-    step = _function(f"{name}_step_stages", ins, [*stages, x_next], names, [*stage_names, "x_next"])
+    step_f = _function(f"{name}_step_stages", ins, [*stages, x_next], names, [*stage_names, "x_next"])
     out = _function(f"{name}_outputs_casadi", [x, u, p], [y], ["x", "u", "p"], ["y"])
     if not params_input:
-        step = _bake(step, {"p": params.vector()}, f"{name}_step_stages")
+        step_f = _bake(step_f, {"p": params.vector()}, f"{name}_step_stages")
         out = _bake(out, {"p": params.vector()}, f"{name}_outputs_casadi")
-    step = _by_stage(step, f"{name}_step_casadi")
+    step_f = _by_stage(step_f, f"{name}_step_casadi")
     x_el = _elements(STATES, _STATE_DOCS)
     u_arg = Arg("u", "commanded voltage, held over the step (limited to +-u_max, then the deadband applies)",
                 (Element("u", "V"),))
@@ -281,24 +297,29 @@ def plant_export(params: Params | None = None, friction: str = "lugre", dt: floa
         out_args.append(p_arg)
     if step_input:
         step_args.append(Arg("h", "step length", (Element("h", "s"),)))
-    step_args.append(Arg("x_next", "plant state after one RK4 step of length h", x_el, output=True))
+    how = "one RK4 step" if step == RK4 else f"{step.substeps} sub-step(s) of the {step.scheme!r} step"
+    step_args.append(Arg("x_next", f"plant state after {how} of length h", x_el, output=True))
     y_el = _elements(OUTPUTS, dict(zip(OUTPUTS, zip(OUTPUT_UNITS, ("friction force", "signed orifice area",
                      "mass flow into chamber 1", "mass flow into chamber 2", "chamber 1 volume", "chamber 2 volume",
                      "end-stop force", "input after the +-u_max limit"))))) + (Element("a_p", "m/s^2", "piston acceleration"),)
     out_args.append(Arg("y", "plant outputs at (x, u)", y_el, output=True))
     entries = {
-        "step": Entry(step, tuple(step_args), f"One classical RK4 step of the plant (thesis (2.23), SPEC §1), "
-                      f"friction {friction!r}, u held over the step" + ("" if step_input else f", h = {dt!r} s") + "."),
+        "step": Entry(step_f, tuple(step_args), (f"One classical RK4 step of the plant (thesis (2.23), SPEC §1), "
+                      if step == RK4 else f"One step of the plant (thesis (2.23), SPEC §1): {how} (pneucas.plant.step), ")
+                      + f"friction {friction!r}, u held over the step" + ("" if step_input else f", h = {dt!r} s") + "."),
         "outputs": Entry(out, tuple(out_args), "Plant outputs at a state (friction force, flows, volumes, acceleration)."),
     }
     defaults = {"x0": params.initial_state(), "p": params.vector()}
-    info = dict(kind="plant", friction=friction, flow_model=params.flow_model, dt=dt, params_input=params_input, step_input=step_input)
+    info = dict(kind="plant", friction=friction, flow_model=params.flow_model, dt=dt, params_input=params_input,
+                step_input=step_input, scheme=step.scheme, substeps=step.substeps)
     return Export("plant", name, entries, {}, defaults, info)
 
 
-def _example_plant(params: Params, friction: str, dt: float, trajectory: str, prefix: str) -> dict[str, Entry]:
-    """Baked plant step, plant outputs and reference, for ``main.c`` of a controller export."""
-    x, u, p, x_next, y = _plant_functions(friction, dt, params.flow_model)
+def _example_plant(params: Params, friction: str, dt: float, trajectory: str, prefix: str,
+                   substeps: int | None = None) -> dict[str, Entry]:
+    """Baked plant step (:func:`pneucas.plant.step.plan`'s), plant outputs and reference, for
+    ``main.c`` of a controller export."""
+    x, u, p, x_next, y = _plant_functions(friction, dt, params.flow_model, step=plan(params, dt, friction, substeps))
     pv = {"p": params.vector()}
     step = _bake(_function(f"{prefix}_plant_step_casadi", [x, u, p], [x_next], ["x", "u", "p"], ["x_next"]), pv,
                  f"{prefix}_plant_step_casadi")
@@ -324,7 +345,7 @@ def controller_export(controller: str, gains: Gains, params: Params | None = Non
                       friction: str = "lugre", compensation: str = "none", observer: str = "none",
                       dt: float = 1e-3, reference_input: bool = True, params_input: bool = False,
                       name: str | None = None, plant_params: Params | None = None,
-                      sensors: Sensors = IDEAL) -> Export:
+                      sensors: Sensors = IDEAL, substeps: int | None = None) -> Export:
     """One sample of a controller as ``(y, ref | t, xi[, g, p]) -> (u, xi_next, signals)``.
 
     The step is :func:`pneucas.controllers.sampled.build_controller`'s, the Function the
@@ -339,7 +360,8 @@ def controller_export(controller: str, gains: Gains, params: Params | None = Non
     ``sample_time`` and delays the command by ``delay`` samples, as :mod:`pneucas.closedloop`.
 
     ``params`` is the controller's nominal model; ``plant_params`` (default the same) the
-    plant that ``main.c`` simulates with friction ``friction``; ``dt`` the plant's step.
+    plant that ``main.c`` simulates with friction ``friction``; ``dt`` the plant's step, by
+    :func:`pneucas.plant.step.plan` with ``substeps`` (``None``: the fewest stable ones).
     """
     d = design(controller)
     d.check(compensation)
@@ -394,7 +416,7 @@ def controller_export(controller: str, gains: Gains, params: Params | None = Non
     entry = Entry(step, tuple(args), f"One sample of the {controller} law (compensation {compensation!r}, observer "
                   f"{observer!r}, options {dict(sorted(options.items()))}, sensors {sensors.label!r}), "
                   f"sample period {period!r} s.")
-    example = _example_plant(plant_params, friction, dt, trajectory, f"{name}_example")
+    example = _example_plant(plant_params, friction, dt, trajectory, f"{name}_example", substeps)
     cl = build_closed_loop(controller, trajectory, friction, compensation, observer, options, alpha, dt, sensors)
     x0 = cl.initial_state(plant_params, params, gains)[len(STATES):len(STATES) + len(ctrl.states)]
     defaults = {"xi0": x0, "g": gains.vector(), "p": params.vector(), "x0": plant_params.initial_state()}
@@ -412,9 +434,11 @@ def controller_export(controller: str, gains: Gains, params: Params | None = Non
 def closed_loop_export(controller: str, gains: Gains, params: Params | None = None, *, trajectory: str = "ramp",
                        friction: str = "lugre", compensation: str = "none", observer: str = "none",
                        dt: float = 1e-3, params_input: bool = False, name: str | None = None,
-                       controller_params: Params | None = None, sensors: Sensors = IDEAL) -> Export:
+                       controller_params: Params | None = None, sensors: Sensors = IDEAL,
+                       substeps: int | None = None) -> Export:
     """Plant + controller: the simulation's own step ``(X, t[, p_plant, p_ctrl, g]) -> X_next`` and
-    logged signals ``(X, t, ...) -> Y`` (:class:`pneucas.closedloop.ClosedLoop`)."""
+    logged signals ``(X, t, ...) -> Y`` (:class:`pneucas.closedloop.ClosedLoop`); the plant's
+    step and ``substeps`` per ``dt`` are :func:`pneucas.plant.step.plan`'s for ``params``."""
     if not isinstance(gains, Gains) or gains.controller != controller:
         raise ValueError(f"gains: expected a Gains set for {controller!r}, got {getattr(gains, 'controller', gains)!r}")
     params = Params.canonical() if params is None else params
@@ -426,7 +450,7 @@ def closed_loop_export(controller: str, gains: Gains, params: Params | None = No
         raise ValueError("sensors: a closed-loop export runs without noise (noise stays outside the C step); "
                          "set position_noise and pressure_noise to 0")
     cl = build_closed_loop(controller, trajectory, friction, compensation, observer, gains.options, alpha, dt, sensors,
-                           flow_model=params.flow_model)
+                           flow_model=params.flow_model, step=plan(params, dt, friction, substeps))
     vals = {"p_plant": params.vector(), "p_ctrl": pc.vector(), "g": gains.vector()}
     ins = cl.step.sx_in()
     step = _function(f"{name}_step_casadi", ins, cl.step.call(ins), cl.step.name_in(), ["X_next"])
@@ -440,7 +464,8 @@ def closed_loop_export(controller: str, gains: Gains, params: Params | None = No
         args += [Arg("p_plant", "plant parameters", _param_elements()),
                  Arg("p_ctrl", "controller's nominal parameters", _param_elements()),
                  Arg("g", f"gains of {controller}", _gain_elements(controller))]
-    step_args = tuple(args) + (Arg("X_next", f"state at the next sample (RK4 over {dt!r} s)", X_el, True),)
+    how = "RK4" if cl.plan == RK4 else f"{cl.plan.substeps} sub-step(s) of the {cl.plan.scheme!r} plant step"
+    step_args = tuple(args) + (Arg("X_next", f"state at the next sample ({how} over {dt!r} s)", X_el, True),)
     out_args = tuple(args) + (Arg("y", "logged signals at the sample", _elements(cl.signals, _signal_docs(controller)), True),)
     entries = {"step": Entry(step, step_args, f"One sample of the closed loop {controller}, reference {trajectory!r}, "
                              f"friction {friction!r}, compensation {compensation!r}, observer {observer!r}."),

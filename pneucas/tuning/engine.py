@@ -66,6 +66,7 @@ from .._ipopt import IterationCallback
 from ..closedloop import build_closed_loop
 from ..gains import Gains
 from ..lyapunov.sylvester import sylvester
+from ..plant.step import plan
 from ..result import SimResult
 from ..runcheck import RunCheck, judge
 from .compiled import cost_of, run_costs
@@ -118,10 +119,12 @@ def _runs(spec: TuningSpec):
         raise SpecError(f"settle: {spec.settle!r} s leaves no sample of the {spec.horizon!r} s horizon to cost")
     nominal = spec.nominal  # the controller's model; the scenarios perturb the plant
     alpha = spec.base.observer.get("alpha", 1.4)
+    plants = spec.plant_params()
+    step = plan(plants, spec.dt, spec.friction)  # one plant step stable for every scenario (stiff seals)
     loops = {r: build_closed_loop(spec.controller, r, spec.friction, spec.compensation, spec.observer,
                                   spec.base.options, alpha, spec.dt, spec.sensors,
-                                  flow_model=spec.plant_nominal.flow_model) for r in spec.references}
-    return nominal, loops, spec.plant_params()
+                                  flow_model=spec.plant_nominal.flow_model, step=step) for r in spec.references}
+    return nominal, loops, plants
 
 
 def run_cost(e, u, w: dict, dt: float):
