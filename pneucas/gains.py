@@ -246,7 +246,8 @@ def observer_start(controller_params) -> tuple[float, float]:
 
 
 def shipped(controller: str, which: str = "thesis") -> Gains:
-    """A gain set shipped with pneucas: ``which`` is "thesis" (Table 6.3) or "hand" (hand-tuned)."""
+    """A gain set shipped with pneucas: ``which`` is "thesis" (Table 6.3), "hand" (hand-tuned) or
+    "tuned" (the result of ``pneucas tune tuning/<controller>.toml``)."""
     path = SHIPPED_DIR / f"{controller}_{which}.toml"
     if not path.exists():
         raise GainError(f"no shipped gain set {which!r} for {controller!r}")

@@ -122,8 +122,8 @@ def test_gain_errors_in_the_api():
         shipped("backstepping", "hand").replace(k3=-1)
     with pytest.raises(GainError, match=r"^options\.variant: must be one of derived, printed, got 'x'$"):
         shipped("dabsmc", "hand").with_options(variant="x")
-    with pytest.raises(GainError, match=r"^no shipped gain set 'tuned' for 'smc'$"):
-        shipped("smc", "tuned")
+    with pytest.raises(GainError, match=r"^no shipped gain set 'tuned' for 'smcx'$"):
+        shipped("smcx", "tuned")
     assert issubclass(GainError, ValueError)
 
 

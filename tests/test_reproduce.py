@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import csv
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from pneucas import reproduce as rp
 from pneucas.plotting import CLOSED_LOOP_PANELS, OPEN_LOOP_PANELS
+from pneucas.reproduce.matrix import RUNS, gain_set
 from pneucas.simulate import simulate_closed_loop
 
 DURATION = 4.0  # covers the first ramp plateau (2-4 s), so steady-state error is defined
@@ -165,7 +167,7 @@ def test_dabsmc_runs_exact_by_default_and_neglected_as_own_rows():
     # a tuned set (it pins "neglected": tuned before the option existed) runs the exact law in the default rows
     tuned, note = rp.gain_set(rp.RUNS["dabsmc/ramp/comp"], "tuned")
     if tuned is not None:
-        assert tuned.options["fhat_dot"] == "exact" and note == "tuning/results/dabsmc/gains.toml"
+        assert tuned.options["fhat_dot"] == "exact" and note == "dabsmc_tuned.toml (tuning/results/dabsmc/report.md)"
     assert rp.gain_set(rp.RUNS["dabsmc-s1/ramp/uncomp"], "tuned")[0] is None  # tuned for the compensated loop only
 
 
@@ -221,3 +223,18 @@ def test_claim_c4_is_not_judged_on_a_saturated_loop():
     assert next(c for c in rp.claims(rows) if c["id"] == "C4")["holds"] is True
     rows[-1]["rms_e_after1s_mm"] = 0.126
     assert next(c for c in rp.claims(rows) if c["id"] == "C4")["holds"] is False
+
+
+def test_the_tuned_sets_ship_with_the_package():
+    """An installed ``pneucas reproduce`` has the tuned sets (issue 21 item 9a: they lived in the
+    source checkout's tuning/results, which pip does not install): they are package data."""
+    import tomllib
+    from importlib.resources import files
+
+    pyproject = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text(encoding="utf-8"))
+    assert "data/gains/*.toml" in pyproject["tool"]["setuptools"]["package-data"]["pneucas"]
+    for controller in ("smc", "cascade", "backstepping", "dabsmc"):
+        assert files("pneucas").joinpath("data", "gains", f"{controller}_tuned.toml").is_file()
+        g, note = gain_set(next(r for r in RUNS.values() if r.controller == controller and r.compensation != "none"
+                                and r.stage in (0, 3)), "tuned")
+        assert g is not None and note.startswith(f"{controller}_tuned.toml"), note

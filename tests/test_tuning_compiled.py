@@ -20,7 +20,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from pneucas.gains import load_gains
+from pneucas.gains import load_gains, shipped
 from pneucas.tuning import engine
 from pneucas.tuning.compiled import run_costs
 from pneucas.tuning.report import verdicts
@@ -310,7 +310,7 @@ def test_settle_beyond_a_shortened_horizon_is_refused(tmp_path):
 
 
 def test_committed_dabsmc_result_tracks_as_its_note_says():
-    """The committed ``tuning/results/dabsmc`` set, re-simulated here (20 s, exact plant, ideal
+    """The committed tuned set (``data/gains/dabsmc_tuned.toml``), re-simulated here (20 s, exact plant, ideal
     feedback, controller on the nominal model): RMS e after 1 s <= 6 um and max |e| after 1 s
     <= 35 um on both references, <= 9 um (ramp) / <= 14 um (dsine) RMS with the plant's friction
     30 and 50 % off the model, mean |du| <= 0.1 V per step and <= 2 % of the samples at +-5 V
@@ -322,7 +322,7 @@ def test_committed_dabsmc_result_tracks_as_its_note_says():
     from pneucas.tuning.report import metrics
     from pneucas.tuning.spec import FRICTION_FIELDS
 
-    gains = load_gains(Path(__file__).resolve().parents[1] / "tuning/results/dabsmc/gains.toml", "dabsmc")
+    gains = shipped("dabsmc", "tuned")
     assert gains.options["v_smooth"] == 1e-3 and gains.options["fhat_dot"] == "exact"
     assert gains.options["deadband_inverse"] and gains.options["deadband_width"] == 0.05
     nominal = Params.canonical()

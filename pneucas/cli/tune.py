@@ -38,7 +38,7 @@ def run(args) -> None:
     out = outs.file("--out", args.out)
     report = [outs.file("--report", Path(args.report) / name, make_folder=True)
               for name in ("report.md", "before_after.png")] if args.report is not None else None
-    print(f"tuning {spec.controller} ({', '.join(spec.bounds)}) on {', '.join(spec.references)}, "
+    print(f"tuning {spec.controller} ({', '.join(spec.bounds)}) on {', '.join(map(str, spec.references))}, "
           f"{len(spec.scenarios)} scenario(s), horizon {spec.horizon} s", flush=True)
     result = tune(spec, progress=lambda line: print(line, flush=True), best_so_far=args.best_so_far)
     print(f"IPOPT {result.status} after {result.iterations} iterations, {result.wall_time:.1f} s; exact-plant cost "

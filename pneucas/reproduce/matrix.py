@@ -14,24 +14,22 @@ DAB-SMC with adaptation runs with the law's exact ``F_hat'`` (gain option ``fhat
 the printed (5.116) simplification (``fhat_dot = "neglected"``).
 
 Gain sets.  "thesis" (Table 6.3; the figures show these runs), "hand" (``data/gains/*_hand``)
-and "tuned" (``tuning/results/<controller>/gains.toml`` of a source checkout, for the
-compensated runs it was tuned for).  Sensor sets: "ideal" (the thesis's feedback) and any
+and "tuned" (``data/gains/<controller>_tuned.toml``, shipped with the package: written by
+``pneucas tune tuning/<controller>.toml``, whose report stays in ``tuning/results/<controller>/``;
+for the compensated runs it was tuned for).  Sensor sets: "ideal" (the thesis's feedback) and any
 shipped rig of ``pneucas/data/sensors`` (default "fast_rig" and "slow_rig").
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
-from ..gains import SHIPPED_DIR, Gains, load_gains, shipped
+from ..gains import SHIPPED_DIR, Gains, shipped
 
-__all__ = ["Run", "Figure", "RUNS", "FIGURES", "GAIN_SETS", "TUNED_DIR", "gain_set", "sensor_set",
+__all__ = ["Run", "Figure", "RUNS", "FIGURES", "GAIN_SETS", "gain_set", "sensor_set",
            "CONDITION_TEXT"]
 
 GAIN_SETS = ("thesis", "hand", "tuned")
-TUNED_DIR = Path(__file__).resolve().parents[2] / "tuning" / "results"
-"""Where ``pneucas tune`` results are committed (a source checkout; absent when installed)."""
 
 
 @dataclass(frozen=True)
@@ -181,12 +179,12 @@ def gain_set(run: Run, which: str) -> tuple[Gains | None, str]:
     if which not in GAIN_SETS:
         raise ValueError(f"gain_sets: unknown gain set {which!r}; expected one of {', '.join(GAIN_SETS)}")
     if which == "tuned":
-        path = TUNED_DIR / run.controller / "gains.toml"
+        path = SHIPPED_DIR / f"{run.controller}_tuned.toml"
         if run.compensation == "none" or run.stage not in (0, 3):
             return None, "tuned sets: compensated runs (DAB-SMC stage 3) only"
         if not path.exists():
-            return None, f"tuning/results/{run.controller}/gains.toml not found"
-        g, note = load_gains(path, run.controller), f"tuning/results/{run.controller}/gains.toml"
+            return None, f"{path.name} not shipped"
+        g, note = shipped(run.controller, "tuned"), f"{path.name} (tuning/results/{run.controller}/report.md)"
     else:
         name = f"{which}_stage{run.stage}" if run.controller == "dabsmc" and run.stage in (1, 2) else which
         path = SHIPPED_DIR / f"{run.controller}_{name}.toml"
