@@ -173,3 +173,29 @@ def test_open_loop_refusal_and_explicit_substeps():
     res = simulate_open_loop("sine", p, duration=0.5, substeps=5)
     assert (res.info["scheme"], res.info["substeps"]) == ("split", 5)
     assert np.abs(res["z"]).max() <= p.F_S / p.sigma0 * (1 + 1e-12)
+
+
+def test_generated_c_of_the_split_step_is_bit_identical_to_the_python_step():
+    """The exported plant step at sigma0 = 1e7 (split, 2 sub-steps) compiled through the cache:
+    3000 steps of u = 4 sin(2 pi t) chained, every state equal to the last bit."""
+    from pneucas.codegen import CompilerUnavailable
+    from pneucas.codegen.csource import casadi_sources
+    from pneucas.codegen.functions import plant_export
+    from pneucas.codegen.toolchain import SHARED_FLAGS, shared_library
+
+    p = SMALL.replace(sigma0=1e7)
+    export = plant_export(p)
+    assert (export.info["scheme"], export.info["substeps"]) == ("split", 2)
+    f = export.entries["step"].function
+    try:
+        lib = shared_library(casadi_sources([f], "stiff_step")[0], "stiff_step", SHARED_FLAGS)
+    except CompilerUnavailable:
+        pytest.skip("no C compiler")
+    c = ca.external(f.name(), str(lib))
+    x = p.initial_state()
+    for k in range(3000):
+        u = 4 * math.sin(2 * math.pi * k * DT)
+        nxt = np.asarray(f(x, u)).ravel()
+        assert np.array_equal(nxt, np.asarray(c(x, u)).ravel()), k
+        x = nxt
+    assert np.isfinite(x).all()
