@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .._outputs import Outputs
-from .common import UsageError, check_steps, load_params, load_reference, load_sensors, positive_float
+from .common import UsageError, check_steps, integer, load_params, load_reference, load_sensors, positive_float
 
 __all__ = ["add", "run"]
 
@@ -13,6 +13,7 @@ __all__ = ["add", "run"]
 def add(sub) -> None:
     from ..closedloop import OBSERVERS
     from ..controllers import DESIGNS
+    from ..integrate import MAX_SUBSTEPS
     from ..plant import FRICTION_MODELS
     from ..references import REFERENCES
 
@@ -38,6 +39,9 @@ def add(sub) -> None:
     exp.add_argument("--step", choices=("baked", "input"), help="plant: RK4 step h baked in or an input (default baked)")
     exp.add_argument("--sensors", help="rig sensors TOML or shipped rig name: the controller step takes exactly "
                      "the signals it measures and contains the estimators (default: ideal feedback)")
+    exp.add_argument("--substeps", type=integer(1, MAX_SUBSTEPS),
+                     help="plant sub-steps per dt (plant, closed-loop, controller's example main.c; default: the "
+                     "fewest stable ones for the file's seals, 1 for the thesis's)")
     exp.add_argument("--name", help="prefix of the C symbols and files (default e.g. dabsmc_controller)")
     exp.add_argument("--duration", type=positive_float, default=20.0,
                      help="default duration of main.c / stop time of the FMU's default experiment, s (default 20)")
@@ -74,7 +78,8 @@ def run(args) -> None:
                              "(drop --parameters baked / --step input)")
         args.name = model_identifier(args.kind, args.controller, args.name)
         outs.file("--out", Path(args.out) / f"{args.name}.fmu", make_folder=True)  # checked before any work
-    options = dict(friction=args.friction, dt=args.dt, params_input=fmu or args.parameters == "inputs")
+    options = dict(friction=args.friction, dt=args.dt, params_input=fmu or args.parameters == "inputs",
+                   substeps=args.substeps)
     if args.kind == "plant":
         options["step_input"] = args.step == "input"
     else:

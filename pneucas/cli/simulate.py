@@ -35,8 +35,9 @@ def add(sub) -> None:
     sim.add_argument("--duration", type=positive_float,
                      help="s (default 20; with --input U.csv or --trajectory REF.csv the file's last t)")
     sim.add_argument("--dt", type=positive_float, default=1e-3, help="RK4 step, s (default 1e-3)")
-    sim.add_argument("--substeps", type=integer(1, MAX_SUBSTEPS), default=1,
-                     help=f"RK4 sub-steps per dt, at most {MAX_SUBSTEPS} (default 1)")
+    sim.add_argument("--substeps", type=integer(1, MAX_SUBSTEPS),
+                     help=f"plant sub-steps per dt, at most {MAX_SUBSTEPS}; the controller still samples at dt "
+                     "(default: the fewest stable ones for the file's seals, 1 for the thesis's; docs/model.md)")
     sim.add_argument("--out", required=True, help="CSV file to write")
     sim.add_argument("--plot", help="PNG file for a thesis-style figure")
     sim.add_argument("--sensors", help="rig sensors TOML, or a shipped rig: fast_rig, slow_rig, position_only "
@@ -85,13 +86,11 @@ def run(args) -> None:
         panels = OPEN_LOOP_PANELS["motion"] + OPEN_LOOP_PANELS["pressure_friction"]
         title = f"open loop: {args.input} input, friction {args.friction}"
     else:
-        if args.substeps != 1:
-            raise UsageError("--substeps applies to open-loop runs only")
         gains = load_gains(args.gains, args.controller) if args.gains else shipped(args.controller)
         res = simulate_closed_loop(args.controller, trajectory, gains, params, args.friction,
                                    args.compensation or "none", args.observer or "none", args.duration, args.dt,
                                    controller_params=load_params(args.controller_params or args.params),
-                                   backend=args.backend, sensors=sensors)
+                                   backend=args.backend, sensors=sensors, substeps=args.substeps)
         panels = closed_loop_panels(res)
         title = (f"{args.controller}, {args.trajectory}, friction {args.friction}, compensation "
                  f"{args.compensation or 'none'}, observer {args.observer or 'none'} ({gains.label})")

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import re
 import subprocess
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,13 +22,11 @@ from ..gains import Gains, shipped
 from ..params import Params
 from . import csource
 from .functions import Export, closed_loop_export, controller_export, op_counts, plant_export
+from .names import check_name
 
 __all__ = ["KINDS", "ExportResult", "make_export", "generate", "build", "EXPORT_OWNER"]
 
 KINDS = ("controller", "plant", "closed-loop")
-
-_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
-
 
 @dataclass(frozen=True)
 class ExportResult:
@@ -57,18 +54,19 @@ def make_export(kind: str, controller: str | None = None, gains: Gains | None = 
 
     Raises
     ------
-    ValueError for an unknown kind, a missing or unknown controller, a bad name; TypeError for
+    ValueError for an unknown kind, a missing or unknown controller, a bad name
+    (:func:`~pneucas.codegen.names.check_name`); TypeError for
     an option the kind does not take.
     """
     if kind not in KINDS:
         raise ValueError(f"kind: unknown export {kind!r}; expected one of {', '.join(KINDS)}")
-    if name is not None and not _IDENT.match(name):
-        raise ValueError(f"name: {name!r} is not a C identifier (letters, digits, underscores; not starting with a digit)")
+    if name is not None:
+        check_name(name, kind)
     allowed = {"controller": {"trajectory", "friction", "compensation", "observer", "dt", "params_input",
-                              "reference_input", "controller_params", "sensors"},
+                              "reference_input", "controller_params", "sensors", "substeps"},
                "closed-loop": {"trajectory", "friction", "compensation", "observer", "dt", "params_input",
-                               "controller_params", "sensors"},
-               "plant": {"friction", "dt", "params_input", "step_input"}}[kind]
+                               "controller_params", "sensors", "substeps"},
+               "plant": {"friction", "dt", "params_input", "step_input", "substeps"}}[kind]
     unknown = sorted(set(options) - allowed)
     if unknown:
         raise TypeError(f"unrecognized keyword(s) for a {kind} export: {', '.join(unknown)}")
