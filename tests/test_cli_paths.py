@@ -17,6 +17,7 @@ import re
 import shutil
 import signal
 import subprocess
+import sys
 import time
 
 import numpy as np
@@ -229,10 +230,64 @@ def _interrupt_after_first_line(args, cwd, marker, delay=0.0):
             proc.wait()
 
 
-def test_ctrl_c_exits_130(tmp_path):
-    rc, out, err = _interrupt_after_first_line(["reproduce", "--out", "rep"], tmp_path, "reproduce: ")
+@pytest.mark.parametrize("delay", [0.0, 0.05, 0.3])
+def test_ctrl_c_exits_130(tmp_path, delay):
+    """Ctrl-C right after the start line: the worker pool forks at about that moment."""
+    rc, out, err = _interrupt_after_first_line(["reproduce", "--out", "rep"], tmp_path, "reproduce: ", delay)
     _no_traceback(out, err)
     assert (rc, err) == (130, "pneucas: interrupted\n")
+
+
+# Ctrl-C at a known point of the pool's fork (issue 21 item 6): os.register_at_fork runs the hook
+# exactly where the lost SIGINT was raised, in the at-fork handlers (logging's lock release)
+_AT_FORK = """import os, signal, sys
+def hook():
+    if not os.environ.get("HOOK_DONE"):
+        os.environ["HOOK_DONE"] = "1"
+        os.{call}
+os.register_at_fork({where}=hook)
+from pneucas.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_ctrl_c_as_the_pool_forks_is_not_lost(tmp_path):
+    """SIGINT to the process group from the parent's after-fork handler of the first worker
+    (parent and that child hit inside fork): it used to print "Exception ignored" and let
+    reproduce run on (3 of 3 runs still running after 60 s); now exit 130 at once, one line."""
+    script = _AT_FORK.format(call="killpg(0, signal.SIGINT)", where="after_in_parent")
+    for _ in range(3):  # deterministic: the same point every time
+        t0 = time.perf_counter()
+        proc = subprocess.run([sys.executable, "-c", script, "reproduce", "--out", "rep"], cwd=tmp_path,
+                              capture_output=True, text=True, timeout=60, start_new_session=True,
+                              preexec_fn=_default_sigint)
+        _no_traceback(proc.stdout, proc.stderr)
+        assert (proc.returncode, proc.stderr) == (130, "pneucas: interrupted\n")
+        assert time.perf_counter() - t0 < 20  # no run finished: it stopped at once (20 s runs)
+
+
+def test_a_worker_hit_by_ctrl_c_as_it_forks_survives(tmp_path):
+    """SIGINT to each new worker from its own after-fork handler (before its initializer ignores
+    SIGINT): the workers live on and report their runs; a later Ctrl-C still stops in one line."""
+    script = _AT_FORK.format(call="kill(os.getpid(), signal.SIGINT)", where="after_in_child")
+    (tmp_path / "hook.py").write_text(script)
+    command = [sys.executable, str(tmp_path / "hook.py"), "reproduce", "--out", "rep"]
+    proc = subprocess.Popen(command, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True, preexec_fn=_default_sigint)
+    try:
+        seen = ""
+        while not seen.splitlines()[-1:] or not seen.splitlines()[-1].startswith("[1/"):
+            line = proc.stdout.readline()
+            assert line, f"ended before a worker's first result: {seen}{proc.stderr.read()}"
+            seen += line
+        os.killpg(proc.pid, signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    _no_traceback(out, err)
+    assert (proc.returncode, err) == (130, "pneucas: interrupted\n")
 
 
 def test_ctrl_c_while_tuning_writes_no_gains(tmp_path, smc_tuning_spec):

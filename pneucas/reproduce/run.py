@@ -5,14 +5,13 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import fnmatch
-import multiprocessing as mp
 import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
 
-from .._pool import worker_pool
+from .._pool import fork_context, worker_pool
 from ..gains import Gains
 from ..params import Params
 from ..result import SimulationError, atomic_write
@@ -180,8 +179,7 @@ def reproduce(out: Path, params: Params | None = None, progress: Callable[[str],
         for i in order:
             report(group_list[i], _run_group(group_list[i], *args))
     else:
-        method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-        with worker_pool(jobs, mp.get_context(method)) as pool:
+        with worker_pool(jobs, fork_context()) as pool:
             futures = {pool.submit(_run_group, group_list[i], *args): i for i in order}
             for fut in cf.as_completed(futures):
                 report(group_list[futures[fut]], fut.result())
