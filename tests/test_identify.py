@@ -10,7 +10,6 @@ interval coverage over 20 noise seeds are ``slow``.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,7 +17,7 @@ import pytest
 from pneucas.identify import DataError, FitError, IdentifyError, Options, design, identify, load_experiment
 from pneucas.identify.data import estimate_noise
 from pneucas.identify.experiments import DESIGNS, ExperimentError, measure, scales
-from pneucas.identify.fit import _initial_nodes, state_scales
+from pneucas.identify.fit import _initial_nodes
 from pneucas.identify.model import held_step, trajectory
 from pneucas.identify.report import steady_friction, write_report
 from pneucas.params import Params, load
@@ -185,19 +184,6 @@ def test_steady_friction_hand_values():
 
 
 # -- the fit ---------------------------------------------------------------------------------------
-
-def test_state_scales_from_the_file():
-    """x_v_max, P_s, the valve-limited speed (choked nozzle flow (2.5) at P_s expanding at P_atm
-    into the smaller area, by hand), L/2 and the break-away deflection F_S/sigma0."""
-    small = load(Path(__file__).parent / "data" / "small_cylinder.toml")
-    for p in (P, small):
-        psi = p.C_d * p.P_s / math.sqrt(p.T) * math.sqrt(p.r / p.R * (2 / (p.r + 1)) ** ((p.r + 1) / (p.r - 1)))
-        v = p.w * p.x_v_max * psi * p.R * p.T / (p.P_atm * min(p.A1, p.A2))
-        np.testing.assert_allclose(state_scales(p), [p.x_v_max, p.P_s, p.P_s, v, p.L / 2, p.F_S / p.sigma0],
-                                   rtol=1e-14)
-    assert state_scales(P)[3] == pytest.approx(18.74, abs=0.01)
-    assert state_scales(small)[5] == pytest.approx(2e-4, rel=1e-15)  # NBR seal: 43 x below the thesis's 8.6e-3 m
-
 
 @pytest.fixture(scope="module")
 def small_fit():

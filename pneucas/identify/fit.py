@@ -3,8 +3,7 @@
 Problem.  Each experiment ``e`` is cut into segments of ``k`` samples.  The decision variables
 are the fitted parameters in log form, ``theta_i = theta0_i exp(s_i)`` (relative changes, every
 parameter of order one whatever its unit), and the plant state at every segment start (a
-shooting node, scaled by a magnitude per state derived from the parameter file:
-:func:`state_scales`).  Each segment is integrated by the
+shooting node, scaled by a typical magnitude per state).  Each segment is integrated by the
 project's RK4 step with the measured ``u`` held (:mod:`.model`); continuity of the state at
 every node is an equality constraint.  The objective is ``0.5 sum_c sum_k ((y_c,k - x_c,k)/sigma_c)^2``
 over the measured channels ``c`` (``x_p``, and ``P1, P2, v_p`` if measured), divided by the number
@@ -46,39 +45,16 @@ import numpy as np
 from .. import friction as fr
 from .._ipopt import IterationCallback
 from ..params import Params
-from ..plant.step import plan
 from .data import STATE_INDEX, Experiment, estimate_noise
 from .model import segment, simulate_held, trajectory
 
-__all__ = ["identify", "IdentifyError", "FitError", "IdentResult", "FITTABLE", "Options", "state_scales"]
+__all__ = ["identify", "IdentifyError", "FitError", "IdentResult", "FITTABLE", "Options"]
 
 FITTABLE = ("sigma0", "sigma1", "sigma2", "v_s", "F_S", "F_C", "C_d", "C", "b", "m", "tau", "u_db", "k_v",
             "V01", "V02", "alpha", "M")
 """Parameter fields :func:`identify` can fit (friction, valve, dead volumes, polytropic alpha, mass)."""
 
-PRESSURE_FLOOR = 1e3
-"""Pa: lower bound of the pressure nodes (1 kPa: a chamber never empties)."""
-
-
-def state_scales(p: Params) -> np.ndarray:
-    """Scale of each state ``x_v, P1, P2, v_p, x_p, z`` for the shooting nodes, from the file
-    ``p``: the spool limit ``x_v_max`` (m), the supply ``P_s`` for both pressures (Pa), the
-    valve-limited speed ``v_valve`` of :func:`pneucas.lyapunov.envelope.valve_velocity` (m/s, the
-    bound ``pneucas verify`` uses), the half stroke ``L/2`` (m) and the break-away bristle
-    deflection ``F_S/sigma0`` (m: ``g(0)`` of (3.10), the largest steady deflection).
-
-    Before issue 20 the scales were fixed, ``[1e-3, 1e5, 1e5, 0.1, 0.1, 1e-2]``: the thesis's
-    orders of magnitude, 1e-2 m being its ``F_S/sigma0 = 8.6e-3 m``; on a seal with
-    ``sigma0 = 1e5 N/m`` the deflection is ``2e-4 m``, 43 times smaller.  Run to IPOPT's own
-    tolerance (1e-12), both scalings reach the same canonical optimum to 13 digits (ISO 6358 C
-    of ``tests/test_identify.py``); the early stop of :class:`_Progress` (parameters settled)
-    stopped 3.4e-5 (relative) short of it with these scales, outside that fit's 95 % interval
-    (half-width 2e-5), so it asks for parameter steps below ``10 rtol`` (was ``100 rtol``):
-    5e-9 from the optimum, 10 IPOPT iterations instead of 6.
-    """
-    from ..lyapunov.envelope import valve_velocity
-
-    return np.array([p.x_v_max, p.P_s, p.P_s, valve_velocity(p)["value"], p.L / 2, p.F_S / p.sigma0])
+_X_SCALE = np.array([1e-3, 1e5, 1e5, 0.1, 0.1, 1e-2])  # typical x_v, P1, P2, v_p, x_p, z
 _COND_MAX = 1e7
 POSITION_FLOOR = 2e-5
 """m: stage-1 noise floor of the position channel (see :func:`identify`)."""
@@ -261,9 +237,8 @@ class _Progress(IterationCallback):
         if self.last is not None:
             _, v_prev = self.last
             # parameters and gaps only: near the solution IPOPT may alternate between two node sets
-            # whose objectives differ in the 4th digit while the parameters agree to 1e-6; steps below
-            # 10 rtol (100 rtol stopped 3.4e-5 short of the optimum with state_scales: see there)
-            still = np.max(np.abs(np.log(values / v_prev))) <= 10 * self.rtol
+            # whose objectives differ in the 4th digit while the parameters agree to 1e-6
+            still = np.max(np.abs(np.log(values / v_prev))) <= 100 * self.rtol
             self.settled = self.settled + 1 if still and gap <= 100 * self.rtol else 0
         self.last = (f, values)
         self.history.append((self.k, f, gap, values))
@@ -282,14 +257,12 @@ def _residuals(X, exp: Experiment, sigma: dict, relax=1.0):
                         for c in exp.channels])
 
 
-def _sensitivity(exps, sigmas, names, start, friction, k, scale):
-    """Function ``(s, x0_1, ..., x0_E) -> (r, J)`` of the single-shooting weighted residuals
-    (``x0`` scaled by ``scale``)."""
+def _sensitivity(exps, sigmas, names, start, friction, k):
+    """Function ``(s, x0_1, ..., x0_E) -> (r, J)`` of the single-shooting weighted residuals."""
     s = ca.MX.sym("s", len(names))
     x0s = [ca.MX.sym(f"x0_{i}", 6) for i in range(len(exps))]
     p = _param_vector(s, names, start)
-    r = ca.vertcat(*[_residuals(trajectory(friction, start.flow_model, e.dt, e.u, k, ca.diag(scale) @ x0, p,
-                                           plan(start, e.dt, friction)), e, sg)
+    r = ca.vertcat(*[_residuals(trajectory(friction, start.flow_model, e.dt, e.u, k, ca.diag(_X_SCALE) @ x0, p), e, sg)
                      for e, sg, x0 in zip(exps, sigmas, x0s)])
     v = ca.vertcat(s, *x0s)
     return ca.Function("sensitivity", [s, *x0s], [r, ca.jacobian(r, v)])
@@ -366,9 +339,8 @@ def identify(experiments: list[Experiment], fit, start: Params | None = None, op
     theta0 = np.array([getattr(start, n) for n in names])
     n_fit = len(names)
 
-    scale = state_scales(start)
-    sens = _sensitivity(experiments, sigmas, names, start, options.friction, k, scale)
-    r0, J0 = sens(np.zeros(n_fit), *[g[0] / scale for g in guesses])
+    sens = _sensitivity(experiments, sigmas, names, start, options.friction, k)
+    r0, J0 = sens(np.zeros(n_fit), *[g[0] / _X_SCALE for g in guesses])
     _analyse(r0, J0, names, n_fit, "at the start")
 
     # -- the multiple-shooting NLP ------------------------------------------------------------
@@ -380,28 +352,26 @@ def identify(experiments: list[Experiment], fit, start: Params | None = None, op
     relax = ca.MX.sym("relax", len(experiments))
     for i_e, (e, sg, guess) in enumerate(zip(experiments, sigmas, guesses)):
         n = e.steps
-        step = plan(start, e.dt, options.friction)  # the start's step; the split one is stable for any sigma0 in sliding
         m, rest = divmod(n, k)
         node_idx = [j * k for j in range(m + 1)] + ([n] if rest else [])
         Sh = ca.MX.sym(f"S_{e.name}", 6, len(node_idx))
-        S = ca.diag(scale) @ Sh
+        S = ca.diag(_X_SCALE) @ Sh
         U = ca.DM(e.u[None, :])
         parts = [S[:, 0]]
         if m:
-            seg = segment(options.friction, start.flow_model, e.dt, k, step).map(m)
+            seg = segment(options.friction, start.flow_model, e.dt, k).map(m)
             S_end, X = seg(S[:, :m], U[:, :m * k], ca.repmat(p, 1, m))
-            gaps.append(ca.vec((S_end - S[:, 1:m + 1]) / scale))
+            gaps.append(ca.vec((S_end - S[:, 1:m + 1]) / _X_SCALE))
             parts.append(X)
         if rest:
-            S_end, X = segment(options.friction, start.flow_model, e.dt, rest, step)(S[:, m], U[:, m * k:n], p)
-            gaps.append((S_end - S[:, m + 1]) / scale)
+            S_end, X = segment(options.friction, start.flow_model, e.dt, rest)(S[:, m], U[:, m * k:n], p)
+            gaps.append((S_end - S[:, m + 1]) / _X_SCALE)
             parts.append(X)
         res.append(_residuals(ca.horzcat(*parts), e, sg, relax[i_e]))
         n_res += len(e.channels) * (n + 1)
         w.append(ca.vec(Sh))
-        w0.append((guess[node_idx] / scale).ravel())
-        p_floor = PRESSURE_FLOOR / scale[1]
-        lo = np.tile([-np.inf, p_floor, p_floor, -np.inf, -np.inf, -np.inf], len(node_idx))
+        w0.append((guess[node_idx] / _X_SCALE).ravel())
+        lo = np.tile([-np.inf, 1e-2, 1e-2, -np.inf, -np.inf, -np.inf], len(node_idx))  # pressures >= 1 kPa
         lbw.append(lo)
         ubw.append(np.full(lo.size, np.inf))
     r = ca.vertcat(*res)
@@ -455,8 +425,8 @@ def identify(experiments: list[Experiment], fit, start: Params | None = None, op
     values = theta0 * np.exp(s_hat)
     corr = cov / np.outer(sd, sd)
     fitted = start.replace(**dict(zip(names, map(float, values))))
-    fits = tuple((simulate_held(start, e.u, e.dt, options.friction, x0 * scale),
-                  simulate_held(fitted, e.u, e.dt, options.friction, x0 * scale))
+    fits = tuple((simulate_held(start, e.u, e.dt, options.friction, x0 * _X_SCALE),
+                  simulate_held(fitted, e.u, e.dt, options.friction, x0 * _X_SCALE))
                  for e, x0 in zip(experiments, x0_hat))
     return IdentResult(fitted, start, names, values, values * np.exp(-_Z95 * sd), values * np.exp(_Z95 * sd), sd,
                        corr, cond, tuple(sigmas), s_r, status, True, iterations,
