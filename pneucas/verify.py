@@ -200,7 +200,10 @@ def _dabsmc(f, gains, models, env, st, config):
     verdicts = [decide(c, st_printed) for c in printed[:3]]  # the thesis's claims with the thesis's laws
     e1, e2, e3, s, V2, V3, sig = dabsmc_errors(f)
     R = dabsmc_residual(f, fhat)
-    r_zero = is_identity(R, st.inputs, st.fixed).zero
+    try:
+        r_zero = is_identity(R, st.inputs, st.fixed).zero
+    except ZeroDivisionError:  # R divides by a term that vanishes at these gains (lead = 0 with the observer):
+        r_zero = False  # the claims that read it are then undecided, saying so (check.decide)
     neglected, assumption = (None, "") if r_zero else (s * R, _assumption(config))
     ours = dabsmc_claims(f, Q_pr, neglected, assumption)
     verdicts.append(decide(ours[3], st))  # (5.128) is about Q, not the law
@@ -405,8 +408,14 @@ def _law_comparisons(controller, f, st, config):
         out.append(("(5.127)-pneucas", "b A_v", solve_affine(V3c, c, ours), f.signals["N"]))
     results = []
     for cid, what, derived, other in out:
-        diffs = compare_terms(derived, other, wrt, st)
         label = "pneucas's implementation" if cid.endswith("pneucas") else "the print"
+        try:
+            diffs = compare_terms(derived, other, wrt, st)
+        except ZeroDivisionError:
+            results.append({"id": cid, "control": what, "matches": False, "method": "undecided", "differences": [],
+                            "detail": f"undecided: the derived law or {label} divides by a term that vanishes "
+                                      "identically at these gains (e.g. lead = G2 + (M/A)(k1 + k2) = 0)"})
+            continue
         results.append({"id": cid, "control": what, "matches": not diffs, "method": "identity", "differences": diffs,
                         "detail": f"derived law equals {label} (exact)" if not diffs else
                         f"derived law differs from {label} in the coefficients of " + ", ".join(d["signal"] for d in diffs)})

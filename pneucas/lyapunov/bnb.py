@@ -80,10 +80,14 @@ def prove_le(expr: ca.SX, x: ca.SX, lo, hi, names, fixed: list = (), c: float = 
     """Prove ``expr <= c`` for ``x`` in ``[lo, hi]``; ``fixed``: ``(symbols, values)`` pairs
     held at points (gains, parameters: exact point intervals of the given floats).  Pieces
     narrower than ``min_width`` (relative to the box) in every free coordinate are not split
-    further: they stay open (the answer is then "undecided", with the open pieces listed)."""
+    further: they stay open (the answer is then "undecided", with the open pieces listed).
+    Raises ValueError for an inverted box (``lo > hi`` or NaN in a coordinate)."""
+    lo0, hi0 = np.asarray(lo, float).reshape(-1, 1), np.asarray(hi, float).reshape(-1, 1)
+    bad = [n for n, a, b in zip(names, lo0.ravel(), hi0.ravel()) if not a <= b]
+    if bad:
+        raise ValueError(f"prove_le: {bad[0]} must be an interval [lo, hi] with lo <= hi")
     tape = _tape(expr, [x] + [s for s, _ in fixed])
     fixed_vals = [np.asarray(v, float).reshape(-1, 1) for _, v in fixed]
-    lo0, hi0 = np.asarray(lo, float).reshape(-1, 1), np.asarray(hi, float).reshape(-1, 1)
     width0 = np.where(hi0 > lo0, hi0 - lo0, 1.0)
     f_float = ca.Function("f", [x] + [s for s, _ in fixed], [expr])
     active_lo, active_hi = lo0, hi0

@@ -10,8 +10,11 @@ in the computed ``[lo, hi]`` (the inclusion property), including rounding:
 - ``/``, ``sqrt`` move one ulp outward; ``exp``, ``log``, ``atan``, ``tanh``, ``erf`` and
   non-integer powers (libm, not correctly rounded) widen by a relative ``2^-48`` (16 ulp) plus
   the smallest subnormal;
-- ``fabs``, ``sign``, ``fmin``, ``fmax``, comparisons, ``if_else`` are exact (an undecided
-  comparison is ``[0, 1]`` and ``if_else`` takes the hull of both branches).
+- ``fabs``, ``sign``, ``fmin``, ``fmax``, comparisons, logic operations, ``if_else`` are exact
+  (an undecided comparison is ``[0, 1]``, ``if_else`` takes the hull of both branches; a logic
+  operand or condition is true where nonzero, as in CasADi);
+- a bound that overflows to infinity on the wrong side (``lo = +inf``: the exact value is a
+  finite number above the largest double) becomes the largest double.
 
 A NaN bound (``inf - inf``, ``sqrt`` of a negative interval ...) becomes the whole line, so the
 enclosure stays valid; a division by an interval containing 0 is the whole line.
@@ -29,14 +32,19 @@ _INF = np.inf
 _SPLIT = 134217729.0  # 2^27 + 1
 _REL = 2.0**-48
 _TINY = 5e-324
+_TINY_PRODUCT = 2.0**-968  # below it TwoProduct's error term may underflow
 
 
 def _down(r, err):
-    return np.where(err < 0, np.nextafter(r, -_INF), r)
+    """A lower bound of the exact value ``r + err`` (``err``: the rounding error of ``r``, NaN
+    where it is unknown: then one ulp down); an overflow to ``+inf`` (the exact value is finite,
+    above the largest double) becomes the largest double."""
+    return np.where(~(err >= 0) | (r == _INF), np.nextafter(r, -_INF), r)
 
 
 def _up(r, err):
-    return np.where(err > 0, np.nextafter(r, _INF), r)
+    """An upper bound (mirror of :func:`_down`: an overflow to ``-inf`` becomes ``-DBL_MAX``)."""
+    return np.where(~(err <= 0) | (r == -_INF), np.nextafter(r, _INF), r)
 
 
 def _two_sum_err(a, b, s):
@@ -51,8 +59,11 @@ def _two_prod_err(a, b, p):
         bh = cb - (cb - b)
         al, bl = a - ah, b - bh
         err = ((ah * bh - p) + ah * bl + al * bh) + al * bl
-    # splitting overflows for |x| > ~1e300: then round outward regardless
-    return np.where(np.isfinite(err), err, np.where(p > 0, 1.0, -1.0))
+    # Dekker's error is exact only without overflow (splitting overflows for |x| > ~1e300) and
+    # underflow (|p| < 2^-968, including a nonzero product rounded to 0): there it is unknown
+    # (NaN: round outward both ways); an exact zero (a zero operand) stays exact
+    unknown = ~np.isfinite(err) | ((np.abs(p) < _TINY_PRODUCT) & (a != 0) & (b != 0))
+    return np.where(unknown, np.nan, err)
 
 
 def _fix(lo, hi):
@@ -62,7 +73,8 @@ def _fix(lo, hi):
 
 
 def _widen(lo, hi):
-    return lo - np.abs(lo) * _REL - _TINY, hi + np.abs(hi) * _REL + _TINY
+    with np.errstate(invalid="ignore"):  # inf - inf: NaN, the whole line after _fix
+        return lo - np.abs(lo) * _REL - _TINY, hi + np.abs(hi) * _REL + _TINY
 
 
 def _prod(a, b):
@@ -87,7 +99,7 @@ def _add(a, b):
 
 
 def _recip(b):
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         lo, hi = np.nextafter(1.0 / b[1], -_INF), np.nextafter(1.0 / b[0], _INF)
     zero = (b[0] <= 0) & (b[1] >= 0)
     return np.where(zero, -_INF, lo), np.where(zero, _INF, hi)
@@ -105,6 +117,11 @@ def _monotone(fun, a, increasing=True, domain_lo=-_INF):
 
 def _bool(true, false):
     return np.where(true, 1.0, 0.0), np.where(false, 0.0, 1.0)
+
+
+def _nonzero(x):
+    """``(certainly, possibly)``: whether ``x != 0`` (CasADi's truth of a logic operand) on the box."""
+    return (x[0] > 0) | (x[1] < 0), (x[0] != 0) | (x[1] != 0)
 
 
 class Interval:
@@ -127,7 +144,8 @@ class Interval:
         if name == "neg":
             return -x[1], -x[0]
         if name == "twice":
-            return _fix(2 * x[0], 2 * x[1])
+            with np.errstate(over="ignore"):
+                return _fix(_down(2 * x[0], 0.0), _up(2 * x[1], 0.0))  # exact but for an overflow
         if name == "mul":
             return _fix(*_prod(x, a[1]))
         if name == "sq":
@@ -169,15 +187,16 @@ class Interval:
             point = (x[0] == x[1]) & (a[1][0] == a[1][1]) & (x[0] == a[1][0])
             apart = (x[1] < a[1][0]) | (a[1][1] < x[0])
             return _bool(point, apart) if name == "eq" else _bool(apart, point)
-        if name == "not":
-            return 1.0 - x[1], 1.0 - x[0]
-        if name == "and":
-            return np.minimum(x[0], a[1][0]), np.minimum(x[1], a[1][1])
-        if name == "or":
-            return np.maximum(x[0], a[1][0]), np.maximum(x[1], a[1][1])
+        if name in ("not", "and", "or"):  # operands are true where nonzero (for 0/1 ones: 1 - x, min, max)
+            xs, xp = _nonzero(x)
+            if name == "not":
+                return _bool(~xp, xs)
+            ys, yp = _nonzero(a[1])
+            return _bool(xs & ys, ~(xp & yp)) if name == "and" else _bool(xs | ys, ~(xp | yp))
         if name == "if_else_zero":
             y = a[1]
-            on, off = x[0] >= 1, x[1] <= 0
+            on, possible = _nonzero(x)
+            off = ~possible
             lo = np.where(on, y[0], np.where(off, 0.0, np.minimum(y[0], 0.0)))
             hi = np.where(on, y[1], np.where(off, 0.0, np.maximum(y[1], 0.0)))
             return lo, hi
