@@ -124,6 +124,10 @@ class Outputs:
             if not path.is_dir():
                 raise OutputError(f"{flag}: {str(value)!r} is a file, expected a folder")
             foreign = self._foreign_entries(path, owner)
+            other = (self._marker(path) or {}).get("owner", owner)
+            if foreign and other != owner:
+                raise OutputError(f"{flag}: folder {str(value)!r} holds the output of pneucas {other}, not of pneucas "
+                                  f"{owner}; choose a new or empty folder")
             if foreign:
                 raise OutputError(f"{flag}: folder {str(value)!r} is not empty and was not written by pneucas "
                                   f"{owner} (it holds {foreign[0]!r}); choose a new or empty folder")
@@ -176,12 +180,22 @@ class Outputs:
         entries = sorted(p.name for p in path.iterdir())
         if not entries:
             return []
+        marker = Outputs._marker(path)
+        ours = set(marker["files"]) | set(marker["products"]) | {MARKER} if marker and marker["owner"] == owner else set()
+        return [e for e in entries if e not in ours]
+
+    @staticmethod
+    def _marker(path: Path) -> dict | None:
+        """The marker of the folder ``path`` (owner, files, products), or ``None`` if it has none or a damaged one."""
         try:
             marker = json.loads((path / MARKER).read_text(encoding="utf-8"))
-            ours = set(marker["files"]) | set(marker["products"]) | {MARKER} if marker["owner"] == owner else set()
-        except (OSError, ValueError, KeyError, TypeError):
-            ours = set()
-        return [e for e in entries if e not in ours]
+            valid = (isinstance(marker, dict) and isinstance(marker.get("owner"), str)
+                     and marker["owner"].isascii() and marker["owner"].isidentifier()
+                     and all(isinstance(marker.get(k), list) and all(isinstance(e, str) for e in marker[k])
+                             for k in ("files", "products")))
+        except (OSError, ValueError):
+            return None
+        return marker if valid else None
 
     # -- writing --------------------------------------------------------------------------------
 

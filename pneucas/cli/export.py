@@ -52,8 +52,11 @@ def add(sub) -> None:
 def run(args) -> None:
     from ..codegen import generate, make_export
     from ..codegen.export import EXPORT_OWNER
+    from ..codegen.names import check_name
     from ..gains import load_gains
 
+    if args.name is not None:
+        check_name(args.name, args.kind, args.format)  # before any file is read or declared
     outs = Outputs(inputs=[args.params, args.gains, args.controller_params, args.sensors, args.trajectory])
     fmu = args.format == "fmu"
     if not fmu:

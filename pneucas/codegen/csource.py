@@ -18,6 +18,7 @@ import casadi as ca
 import numpy as np
 
 from .functions import Entry, Export
+from .names import c_comment, c_stems, md_fence
 
 __all__ = ["casadi_sources", "wrapper_header", "wrapper_source", "main_source", "makefile", "readme", "c_literal",
            "macro", "index_macro"]
@@ -118,7 +119,7 @@ def _params(entry: Entry) -> list[str]:
 
 
 def _doc_block(name: str, entry: Entry, prefix: str, extra: str = "") -> list[str]:
-    lines = ["/**", f" * {name}: {entry.doc}", " *"]
+    lines = [f" * {name}: {entry.doc}", " *"]
     width = max(len(e.name) for a in entry.args for e in a.elements) if any(a.elements for a in entry.args) else 4
     for a in entry.args:
         kind = "out" if a.output else "in"
@@ -128,8 +129,8 @@ def _doc_block(name: str, entry: Entry, prefix: str, extra: str = "") -> list[st
             lines.append(f" *   {a.name}[{i}]  {e.name:<{width}}  {unit:<12} {e.doc}".rstrip())
     lines += [" * work [in]: work arrays of the call (caller-allocated, e.g. on the stack).",
               " * Returns 0 on success, otherwise the status of the CasADi function.",
-              " * Outputs must not alias inputs." + (" " + extra if extra else ""), " */"]
-    return lines
+              " * Outputs must not alias inputs." + (" " + extra if extra else "")]
+    return ["/**", *map(c_comment, lines), " */"]
 
 
 _DEFAULT_DOCS = {
@@ -204,7 +205,7 @@ def _describe(export: Export) -> str:
                 f"{info['compensation']!r}, observer {info['observer']!r}, gains {info.get('gains_label', '')!r}")
     what_p = "parameters" if export.kind == "plant" else "parameters and gains"
     baked = f"{what_p} are inputs" if info.get("params_input") else f"{what_p} baked in"
-    return f"/* Export: {what}; {baked}.  Plain C99, no heap, no mutable static data. */"
+    return f"/* {c_comment(f'Export: {what}; {baked}.')}  Plain C99, no heap, no mutable static data. */"
 
 
 def _run_params(export: Export) -> list[str]:
@@ -303,8 +304,8 @@ def _main_closed_loop(export: Export, duration: float) -> str:
     gather = "\n".join(f"      row[{c}] = " + (f"Y[j * NY + {o[1]}];" if isinstance(o, tuple) else f"X[j * NX + {o}];")
                        for c, o in enumerate(order, start=1))
     call = ", ".join(["k0", "m", "X", *extra, "X", "Y", "&work"])
-    return f"""/* Runs the closed loop ({info['controller']}, reference {info['trajectory']!r}) for DURATION s (default
- * {duration:g}) through {n}_run in chunks and prints one CSV row per sample (SPEC §4 columns). */
+    return f"""/* Runs the closed loop ({info['controller']}, reference {c_comment(repr(info['trajectory']))}) for DURATION s
+ * (default {duration:g}) through {n}_run in chunks and prints one CSV row per sample (SPEC section 4 columns). */
 #include <stdio.h>
 #include <stdlib.h>
 #include "{n}.h"
@@ -368,12 +369,13 @@ def _main_controller(export: Export, duration: float) -> str:
     call = ", ".join(["y", ref_arg, "xi", *extra_args, "&u_new", "xi_next", "sig", "&work"])
     dt = c_literal(info["dt"])
     valve = "ud[%d]" % (D - 1) if D else "u_new"
-    return f"""/* The {info['trajectory']!r} scenario with the exported controller and the rig of {rig['label']!r}: a
+    return f"""/* The {c_comment(repr(info['trajectory']))} scenario with the exported controller and the rig of
+ * {c_comment(repr(rig['label']))}: a
  * simulated plant ({ex}.c, friction {info['friction']!r}, RK4 every {dt} s with the valve's command
  * held), sampled every {K} step(s) ({macro(n, 'DT')} s) with the position read by an encoder of
  * {c_literal(r)} counts per metre (0: exact) and the command reaching the valve {D} sample(s) after its sample (noise, the
  * rig's, is not simulated here).  DURATION s (default {duration:g}); one CSV row per plant
- * step (SPEC §4 columns).  For the diagnostics in every row the step is evaluated at every
+ * step (SPEC section 4 columns).  For the diagnostics in every row the step is evaluated at every
  * plant step; its state and command are taken only at the samples, as on the rig. */
 #include <math.h>
 #include <stdio.h>
@@ -443,7 +445,7 @@ def _main_plant(export: Export, duration: float) -> str:
     out_call = ", ".join(["x", "&u", *extra_args, "yp", "&work"])
     step_call = ", ".join(["x", "&u", *step_extra, "x_next", "&work"])
     return f"""/* The plant alone, stepped every {dt} s with u held (zero-order hold), printing one CSV row per sample
- * (SPEC §4 columns t,x_v,P1,P2,v_p,x_p,z,F_f,u):
+ * (SPEC section 4 columns t,x_v,P1,P2,v_p,x_p,z,F_f,u):
  *   ./main [DURATION_S]   open loop, u = 1.2 sin(2 pi t) sampled at each step (default {duration:g} s);
  *   ./main --replay RUN.csv   the u column of a `pneucas simulate` CSV, e.g. the closed-loop ramp
  *     (`pneucas simulate --controller dabsmc --trajectory ramp --out RUN.csv`): its states are reproduced. */
@@ -541,8 +543,7 @@ int main(int argc, char **argv) {{
 def makefile(export: Export) -> str:
     """A Makefile needing only ``make`` and a C99 compiler (``CC``, default ``cc``)."""
     n = export.name
-    gen = [f"{n}_casadi"] + ([f"{n}_example_casadi"] if export.example else [])
-    own = [n] + ([f"{n}_example"] if export.example else []) + ["main"]
+    gen, own = c_stems(n, bool(export.example))
     objs = " ".join(f"{s}.o" for s in gen + own)
     rules = []
     for s in gen:
@@ -593,7 +594,7 @@ def readme(export: Export, version: str) -> str:
         files.append(f"- `{n}_example*.{{c,h}}`: the simulated plant and reference used by `main.c`.")
     files += ["- `main.c`: the example; `Makefile`; `manifest.json`: configuration, versions, checksums."]
     return "\n".join([f"# {n}", "", f"pneucas {version} export ({export.kind}); configuration:", "",
-                      "```", *[f"{k} = {v!r}" for k, v in info.items()], "```", "", *files, "",
+                      *md_fence([f"{k} = {v!r}" for k, v in info.items()]), "", *files, "",
                       "Build with `make` (C99 compiler and make only). " + run, "",
                       "Every function takes caller-owned arrays and a caller-owned work struct; nothing is",
                       "allocated and there is no mutable static data, so instances do not interfere.", ""])

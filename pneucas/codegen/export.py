@@ -61,7 +61,7 @@ def make_export(kind: str, controller: str | None = None, gains: Gains | None = 
     if kind not in KINDS:
         raise ValueError(f"kind: unknown export {kind!r}; expected one of {', '.join(KINDS)}")
     if name is not None:
-        check_name(name, kind)
+        check_name(name, kind, None)  # the files' rules when the format is known: generate, write_fmu
     allowed = {"controller": {"trajectory", "friction", "compensation", "observer", "dt", "params_input",
                               "reference_input", "controller_params", "sensors", "substeps"},
                "closed-loop": {"trajectory", "friction", "compensation", "observer", "dt", "params_input",
@@ -89,10 +89,12 @@ def generate(export: Export, out_dir: str | Path, duration: float = 20.0) -> Exp
 
     ``out_dir`` may be missing, empty, or an earlier export (which is replaced as a whole, so no
     file of an earlier ``name`` is left behind); any other folder raises
-    :class:`~pneucas._outputs.OutputError` (a ``ValueError``) naming a file it would destroy.
+    :class:`~pneucas._outputs.OutputError` (a ``ValueError``) naming a file it would destroy.  A
+    name whose files would collide raises ``ValueError`` (:func:`~pneucas.codegen.names.check_name`).
     """
     from ..simulate import step_count
 
+    check_name(export.name, export.kind, "c")
     outs = Outputs()
     out = outs.folder("out_dir", out_dir, owner=EXPORT_OWNER)
     step_count(duration, export.info["dt"])  # main.c's default run: whole steps, within MAX_STEPS

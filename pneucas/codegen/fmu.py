@@ -42,6 +42,7 @@ from .. import __version__
 from ..plant import build_plant
 from .csource import FP_CONTRACT_OFF, c_literal, casadi_sources
 from .functions import Export
+from .names import check_name
 from .toolchain import SHARED_FLAGS, shared_library
 
 __all__ = ["FMI_HEADERS", "Variable", "FmuModel", "fmu_model", "model_description", "fmu_c_source", "write_fmu",
@@ -317,11 +318,12 @@ def write_fmu(export: Export, out_dir: str | Path, stop_time: float = 20.0) -> P
 
     The binary is compiled for this host with the project's compiler and flags
     (:data:`~pneucas.codegen.toolchain.SHARED_FLAGS`, including ``-ffp-contract=off``) through
-    the compile cache.  Returns the archive's path.  Raises ``ValueError`` for a bad export or
-    output path, :class:`~pneucas.codegen.toolchain.CompilerUnavailable` or ``CompileError``.
+    the compile cache.  Returns the archive's path.  Raises ``ValueError`` for a bad export, name
+    (:func:`~pneucas.codegen.names.check_name`) or output path, :class:`~pneucas.codegen.toolchain.CompilerUnavailable` or ``CompileError``.
     """
     from .._outputs import Outputs
 
+    check_name(export.name, export.kind, "fmu")
     outs = Outputs()
     target = outs.file("out_dir", Path(out_dir) / f"{export.name}.fmu", make_folder=True)
     model = fmu_model(export, stop_time)

@@ -304,8 +304,8 @@ def plant_export(params: Params | None = None, friction: str = "lugre", dt: floa
                      "end-stop force", "input after the +-u_max limit"))))) + (Element("a_p", "m/s^2", "piston acceleration"),)
     out_args.append(Arg("y", "plant outputs at (x, u)", y_el, output=True))
     entries = {
-        "step": Entry(step_f, tuple(step_args), (f"One classical RK4 step of the plant (thesis (2.23), SPEC §1), "
-                      if step == RK4 else f"One step of the plant (thesis (2.23), SPEC §1): {how} (pneucas.plant.step), ")
+        "step": Entry(step_f, tuple(step_args), (f"One classical RK4 step of the plant (thesis (2.23), SPEC section 1), "
+                      if step == RK4 else f"One step of the plant (thesis (2.23), SPEC section 1): {how} (pneucas.plant.step), ")
                       + f"friction {friction!r}, u held over the step" + ("" if step_input else f", h = {dt!r} s") + "."),
         "outputs": Entry(out, tuple(out_args), "Plant outputs at a state (friction force, flows, volumes, acceleration)."),
     }
@@ -402,7 +402,7 @@ def controller_export(controller: str, gains: Gains, params: Params | None = Non
     if reference_input:
         args.append(Arg("ref", "reference and its derivatives at the sample", tuple(Element(*e) for e in REFERENCE)))
     else:
-        args.append(Arg("t", f"sample time; the reference {trajectory!r} is evaluated in C", (Element("t", "s"),)))
+        args.append(Arg("t", f"sample time; the reference {str(trajectory)!r} is evaluated in C", (Element("t", "s"),)))
     args.append(Arg("xi", "internal state at the sample" if ctrl.states else "internal state (none: pass NULL)", xi_el))
     if params_input:
         args += [Arg("g", f"gains of {controller}", _gain_elements(controller)),
@@ -467,7 +467,7 @@ def closed_loop_export(controller: str, gains: Gains, params: Params | None = No
     how = "RK4" if cl.plan == RK4 else f"{cl.plan.substeps} sub-step(s) of the {cl.plan.scheme!r} plant step"
     step_args = tuple(args) + (Arg("X_next", f"state at the next sample ({how} over {dt!r} s)", X_el, True),)
     out_args = tuple(args) + (Arg("y", "logged signals at the sample", _elements(cl.signals, _signal_docs(controller)), True),)
-    entries = {"step": Entry(step, step_args, f"One sample of the closed loop {controller}, reference {trajectory!r}, "
+    entries = {"step": Entry(step, step_args, f"One sample of the closed loop {controller}, reference {str(trajectory)!r}, "
                              f"friction {friction!r}, compensation {compensation!r}, observer {observer!r}."),
                "outputs": Entry(out, out_args, "Logged signals at a sample.")}
     defaults = {"X0": cl.initial_state(params, pc, gains), "p_plant": vals["p_plant"], "p_ctrl": vals["p_ctrl"],
