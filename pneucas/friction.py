@@ -15,6 +15,7 @@ from __future__ import annotations
 import casadi as ca
 
 __all__ = [
+    "exact_decay",
     "lugre_g",
     "lugre_zdot",
     "lugre_force",
@@ -62,9 +63,15 @@ def lugre_z_exact(v, z, g, h):
     frozen ``v`` and unconditionally stable (``0 < e^{-a h} <= 1``); a pneucas scheme for the
     stiff bristle state, not the thesis's (which integrates (3.10) by RK4).
     """
-    x = ca.fabs(v) / g * h
+    return exact_decay(z, ca.fabs(v) / g, v, h)
+
+
+def exact_decay(z, a, b, h):
+    """``z(h)`` of ``z' = b - a z`` with ``a >= 0`` (1/s) and ``b`` held: ``z e^{-a h} + b h phi1(a h)``,
+    ``phi1(x) = -expm1(-x)/x`` and ``1 - x/2`` below ``x = 1e-10`` (no 0/0; see :func:`lugre_z_exact`)."""
+    x = a * h
     phi1 = ca.if_else(x > 1e-10, -ca.expm1(-x) / ca.fmax(x, 1e-10), 1 - x / 2)
-    return z * ca.exp(-x) + v * h * phi1
+    return z * ca.exp(-x) + b * h * phi1
 
 
 def smooth_abs(v, k_sm):

@@ -32,6 +32,7 @@ from ..observers import pressure_observer_rates
 from ..params import symbolic
 from ..sensors import IDEAL, Sensors, fit_weights
 from . import Measurement, design, valve_command
+from .friction_comp import model_z_update
 
 __all__ = ["SampledController", "build_controller", "MEASURED", "REFERENCE"]
 
@@ -125,6 +126,10 @@ def build_controller(controller: str, compensation: str = "none", observer: str 
         parts += list(pressure_observer_rates(cont[n_l], cont[n_l + 1], hold[1], hold[2], hold[0], pc_ns, alpha))
     rhs = ca.Function("controller_rhs", [cont, ca.SX.sym("t"), ca.vertcat(hold, g, pc)], [ca.vertcat(*parts)])
     cont_next = rk4_step(rhs, period)(c[:n_l + n_o], 0, ca.vertcat(applied, m, g, pc)) if n_l + n_o else ca.SX(0, 1)
+    if "z_hat" in law_states:  # the feed-forward's bristle state: exact over the sample for stiff seals
+        i = law_states.index("z_hat")
+        z_next = model_z_update(m[1], c[i], pc_ns, options["k_sm"], period, cont_next[i])
+        cont_next = ca.vertcat(rows(cont_next, 0, i), z_next, rows(cont_next, i + 1, n_l + n_o))
     c_next = ca.vertcat(cont_next, samples[:-1] if window else ca.SX(0, 1),
                         ca.vertcat(u, rows(c, n_l + n_o + n_w, len(names) - 1)) if pending else ca.SX(0, 1))
 
