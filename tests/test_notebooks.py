@@ -25,7 +25,7 @@ import nbformat  # noqa: E402
 
 NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
 NOTEBOOKS = ("01_open_loop_validation", "02_previous_controllers", "03_dabsmc", "04_pressure_observer",
-             "05_tuning_dabsmc", "06_identification")
+             "05_tuning_dabsmc", "06_identification", "08_own_actuator")
 QUICK_DURATION = 4.0  # s: the first ramp transition and hold
 FULL_DURATION = 20.0  # s, as in the thesis
 CELL_TIMEOUT = 120  # s per cell
