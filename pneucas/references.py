@@ -219,8 +219,9 @@ _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 
 
 def _identifier(name: str) -> str:
-    """``name`` made a C identifier (other characters become ``_``; a leading digit gets ``r``)."""
-    out = re.sub(r"[^A-Za-z0-9_]", "_", name) or "ref"
+    """``name`` made a C identifier that CasADi takes in Function names (``ref_<name>``): other
+    characters become ``_``, runs of ``_`` one, no ``_`` at either end; a leading digit gets ``r``."""
+    out = re.sub(r"_+", "_", re.sub(r"[^A-Za-z0-9_]", "_", name)).strip("_") or "ref"
     return out if _NAME.match(out) else "r" + out
 
 

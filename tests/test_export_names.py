@@ -255,3 +255,32 @@ def test_export_into_a_montecarlo_folder_names_the_command_not_the_marker(run_cl
                    f"not of pneucas export; choose a new or empty folder\n")
     assert MARKER not in err
     assert {p.name: p.read_bytes() for p in folder.iterdir()} == before
+
+
+# -- user references: the file's stem names Functions and comments ----------------------------------
+
+@pytest.mark.parametrize("stem, name", [("x__y", "x_y"), ("__Bool", "Bool"), ("a b*", "a_b"), ("9 lives", "r9_lives"),
+                                        ("_", "ref"), ("my ref", "my_ref")])
+def test_a_reference_file_stem_becomes_a_name_casadi_takes(stem, name, tmp_path):
+    import casadi as ca
+
+    from pneucas.references import load_reference
+
+    path = tmp_path / f"{stem}.toml"
+    path.write_text('kind = "sine"\namplitude = 0.05\nfrequency = 0.25\n')
+    ref = load_reference(path)
+    assert ref.name == name and ca.Function.check_name(f"ref_{name}")
+
+
+@needs_cc
+def test_a_reference_from_an_awkward_file_name_is_generated_in_c(tmp_path):
+    from pneucas.references import load_reference
+
+    path = tmp_path / "__x__.toml"
+    path.write_text('kind = "sine"\namplitude = 0.05\nfrequency = 0.25\n')
+    out = tmp_path / "exp"
+    generate(make_export("controller", "smc", trajectory=load_reference(path), reference_input=False), out)
+    build(out, cflags=FAST)
+    assert "the reference 'x' is evaluated in C" in (out / "smc_controller.h").read_text()
+    proc = subprocess.run([str(out / "main"), "0.002"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and len(proc.stdout.splitlines()) == 1 + 3, proc.stderr
