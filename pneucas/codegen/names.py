@@ -24,9 +24,9 @@ __all__ = ["MAX_NAME", "C_KEYWORDS", "c_stems", "export_files", "check_name", "c
 
 MAX_NAME = 64
 """Longest accepted name, characters.  The longest C identifier an export defines is then
-64 + 42 (``<name>_example_plant_outputs_casadi_sparsity_out``), the longest file name written
-64 + 31 (the temporary ``.<name>_example_casadi.c.XXXXXXXX.tmp``), far inside the limits of the
-compilers (gcc, clang: none; MSVC: 2047) and of file systems (255 bytes)."""
+64 + 42 = 106 (``<name>_example_plant_outputs_casadi_sparsity_out``), the longest file name
+64 + 20 = 84 (an FMU's library in the compile cache, ``<name>-<16 hex digits>.so``), far inside
+the limits of the compilers (gcc, clang: none; MSVC: 2047) and of file systems (255 bytes)."""
 
 C_KEYWORDS = frozenset("""
 auto break case char const continue default do double else enum extern float for goto if inline int long register
