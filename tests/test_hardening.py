@@ -395,12 +395,16 @@ def test_export_duration_shorter_than_dt_is_rejected(run_cli, tmp_path):
 # -- 8. messages ---------------------------------------------------------------------------------
 
 def test_closed_loop_failure_hint_fits_closed_loops_and_prints_plain_numbers(run_cli, tmp_path):
-    rc, out, err = run_cli(["simulate", "--controller", "smc", "--trajectory", "ramp", "--duration", "1", "--dt", "0.02",
-                            "--out", "run.csv"], cwd=tmp_path)
+    """A closed loop that fails while it runs: DAB-SMC whose own model has a 1e7 N/m seal (its
+    friction observers, RK4 over the 1 ms sample, blow up; the plant's step is stable: issue 20
+    plans it, so the old --dt 0.02 case now runs)."""
+    (tmp_path / "stiff.toml").write_text("[friction]\nsigma0 = 1e7\n", encoding="utf-8")
+    rc, out, err = run_cli(["simulate", "--controller", "dabsmc", "--compensation", "adaptive", "--trajectory", "ramp",
+                            "--duration", "1", "--controller-params", "stiff.toml", "--out", "run.csv"], cwd=tmp_path)
     message = one_error_line(rc, out, err, status=1, prefix="pneucas: simulation failed: ")
-    assert "became -" in message and "np.float64" not in message and "substeps" not in message, message
+    assert "became " in message and "np.float64" not in message and "substeps" not in message, message
     assert "reduce dt" in message
-    assert list(tmp_path.iterdir()) == []
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["stiff.toml"]
 
 
 def test_open_loop_failure_hint_still_offers_substeps():
