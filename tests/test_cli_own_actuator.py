@@ -112,3 +112,27 @@ def test_an_iso6358_controller_model_is_refused_with_the_equivalent_nozzle(run_m
     nozzle = _write(tmp_path, "model.toml", "")  # the plant stays ISO 6358, the law's model the nozzle
     rc, out, err = run_main(argv + ["--controller-params", nozzle, "--out", tmp_path / "b.csv"])
     assert rc == 0 and (tmp_path / "b.csv").exists(), err
+
+
+def test_carry_writes_the_carried_set_with_a_label_saying_so(run_main, tmp_path):
+    from pneucas.gains import carried, load_gains, shipped
+    from pneucas.params import Params, load
+
+    rc, out, err = run_main(["carry", "dabsmc", "--gains", "hand", "--params", SMALL, "--out", tmp_path / "g.toml"])
+    assert rc == 0, err
+    got = load_gains(tmp_path / "g.toml", "dabsmc")
+    want = carried(shipped("dabsmc", "hand"), Params.canonical(), load(SMALL))
+    assert (got.values, got.options) == (want.values, want.options)
+    assert got.label.endswith(f"carried from the canonical cylinder to {SMALL} (pneucas carry)")
+    assert "Gamma1 1.8e+05 -> " in out
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["carry", "smc", "--gains", "hnd", "--params", str(SMALL)], "no shipped gain set 'hnd' for 'smc'"),
+    (["carry", "smc", "--gains", "none.toml", "--params", str(SMALL)], "none.toml"),
+    (["carry", "smc", "--params", "none.toml"], "none.toml"),
+])
+def test_carry_bad_input(argv, needle, run_main, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    rc, out, err = run_main(argv + ["--out", "g.toml"])
+    assert rc == 2 and needle in _one_line(err) and not (tmp_path / "g.toml").exists()

@@ -40,8 +40,8 @@ def test_every_verb_has_its_module():
     from pneucas.cli import VERBS, _parser
 
     commands = set(_parser()._subparsers._group_actions[0].choices)
-    assert commands == {"simulate", "reproduce", "verify", "tune", "export", "linearize", "montecarlo", "identify",
-                        "experiment"}
+    assert commands == {"simulate", "reproduce", "verify", "tune", "carry", "export", "linearize", "montecarlo",
+                        "identify", "experiment"}
     assert all(callable(v.add) for v in VERBS)
 
 

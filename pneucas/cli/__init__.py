@@ -14,12 +14,12 @@ import sys
 from ..params import ParameterError
 from ..result import SimulationError
 from ..tuning.engine import TuningError
-from . import export, identify, linearize, montecarlo, reproduce, simulate, tune, verify
+from . import carry, export, identify, linearize, montecarlo, reproduce, simulate, tune, verify
 from .common import Parser, UsageError
 
 __all__ = ["main"]
 
-VERBS = (simulate, reproduce, verify, tune, export, linearize, montecarlo, identify)
+VERBS = (simulate, reproduce, verify, tune, carry, export, linearize, montecarlo, identify)
 """The verb modules, in the order of ``pneucas --help``; each has ``add(subparsers)``."""
 
 
