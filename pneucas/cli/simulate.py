@@ -98,6 +98,10 @@ def run(args) -> None:
     with outs:
         outs.stage(out, record.to_csv)
         outs.stage(plot, lambda path: save_figure(plot_panels(res, panels, title), path))
-    print(f"wrote {out} ({record.t.size} rows" + (f", what {sensors.label or args.sensors} measures" if record is not res
-                                                  else "") + ")" + (f" and {plot}" if plot else ""))
+    scheme, substeps = res.info.get("scheme", "rk4"), res.info.get("substeps", 1)
+    step = "" if (scheme, substeps) == ("rk4", 1) else (
+        f"; plant step {'RK4' if scheme == 'rk4' else 'split (exact bristle update, RK4 for the rest)'} with "
+        f"{substeps} sub-step(s) per dt")
+    measures = f", what {sensors.label or args.sensors} measures" if record is not res else ""
+    print(f"wrote {out} ({record.t.size} rows{measures}{step})" + (f" and {plot}" if plot else ""))
     print(judge(res, params).summary())
