@@ -108,6 +108,7 @@ ACCEPTED = [
     ("NX", "closed-loop"),          # main.c's own macro NX (= NX_N_X)
     ("field", "plant"),             # main.c's static function field()
     ("README", "plant"),            # README.c beside README.md
+    ("clean", "plant"),             # a phony target of the Makefile
     ("main2", "controller"),        # main2.c beside main.c
     ("casadi2", "plant"),           # beside, not in, CasADi's namespace
     ("string", "closed-loop"),      # a C99 future-library prefix (7.26.11): only potentially reserved
