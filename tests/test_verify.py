@@ -178,6 +178,16 @@ def test_wrong_law_terms_are_reported_exactly():
     assert [d["signal"] for d in compare_terms(law, law + 1e-12, wrt, st)] == ["constant term"]
 
 
+def test_exactly_equal_laws_match_whatever_casadi_folds():
+    # d/dx (x/2 + x/5) folds to the double 0.5 + 0.2, d/dx (7 x/10) to 7 * 0.1: different doubles
+    st = Setting([x], {}, ["x"], {"x": (-1, 1)})
+    assert float(ca.jacobian(x / 2 + x / 5, x)) != float(ca.jacobian(7 * x / 10, x))
+    assert compare_terms(x / 2 + x / 5, 7 * x / 10, {"x": x}, st) == []
+    assert compare_terms(x / 3 + x / 7, 10 * x / 21, {"x": x}, st) == []
+    # and laws that differ by the last bit of a constant still differ: 0.1 + 0.2 is not 0.3 in doubles
+    assert [d["signal"] for d in compare_terms(0.1 * x + 0.2 * x, 0.3 * x, {"x": x}, st)] == ["x"]
+
+
 def test_Q_against_hand_derivation():
     k1, k2, k3, G1, G2, A, M = 80.0, 20.0, 200.0, 0.001, 0.02, 10.6e-4, 1.91
     hand = np.array([[k1 + k3 * G1**2, k3 * G1 * G2, k3 * G1],
@@ -254,6 +264,18 @@ def test_gains_that_vanish_or_overflow():
         verify("dabsmc", g.replace(**{k: 0.0 for k in g.values if not k.startswith("gamma")}))
     with pytest.raises(VerifyError, match="overflows"):
         verify("dabsmc", g.replace(k3=1e300, Gamma1=1e300), samples=50, starts=1)
+
+
+def test_dabsmc_with_a_vanishing_lead_is_undecided_not_a_crash():
+    # k1 = k2 = Gamma2 = 0: lead = G2 + (M/A)(k1 + k2) = 0 and the acceleration observer divides by it
+    g = shipped("dabsmc").replace(k1=0.0, k2=0.0, Gamma2=0.0).with_options(acceleration="observer")
+    r = verify("dabsmc", g, samples=300, starts=1)
+    by_id = {c["id"]: c for c in r["claims"]}
+    for cid in ("(5.122)", "(5.134)-k3", "(5.124)*", "(5.128)*"):
+        assert by_id[cid]["verdict"] == "undecided" and "vanishes identically" in by_id[cid]["detail"], cid
+    law = {law["id"]: law for law in r["laws"]}["(5.127)-pneucas"]
+    assert law["method"] == "undecided" and not law["matches"] and "lead" in law["detail"]
+    assert not r["positive_definite"]  # Q22 Q11 - Q12^2 = 0 with k1 = k2 = 0: a zero minor
 
 
 def test_huge_gains_give_strict_json_and_no_false_identity():
