@@ -395,16 +395,19 @@ def test_export_duration_shorter_than_dt_is_rejected(run_cli, tmp_path):
 # -- 8. messages ---------------------------------------------------------------------------------
 
 def test_closed_loop_failure_hint_fits_closed_loops_and_prints_plain_numbers(run_cli, tmp_path):
-    """A closed loop that fails while it runs: DAB-SMC whose own model has a 1e7 N/m seal (its
-    friction observers, RK4 over the 1 ms sample, blow up; the plant's step is stable: issue 20
-    plans it, so the old --dt 0.02 case now runs)."""
-    (tmp_path / "stiff.toml").write_text("[friction]\nsigma0 = 1e7\n", encoding="utf-8")
+    """A closed loop that fails while it runs: DAB-SMC whose sigma0_hat adaptation gain gamma0 is
+    1e-300 (its rate overflows; the plant's step is stable: issue 20 plans it, so the old
+    --dt 0.02 case now runs)."""
+    hand = Path(__file__).resolve().parents[1] / "pneucas" / "data" / "gains" / "dabsmc_hand.toml"
+    text = "\n".join("gamma0 = 1e-300" if line.startswith("gamma0 =") else line
+                     for line in hand.read_text(encoding="utf-8").splitlines())
+    (tmp_path / "g.toml").write_text(text + "\n", encoding="utf-8")
     rc, out, err = run_cli(["simulate", "--controller", "dabsmc", "--compensation", "adaptive", "--trajectory", "ramp",
-                            "--duration", "1", "--controller-params", "stiff.toml", "--out", "run.csv"], cwd=tmp_path)
+                            "--duration", "1", "--gains", "g.toml", "--out", "run.csv"], cwd=tmp_path)
     message = one_error_line(rc, out, err, status=1, prefix="pneucas: simulation failed: ")
     assert "became " in message and "np.float64" not in message and "substeps" not in message, message
     assert "reduce dt" in message
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["stiff.toml"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["g.toml"]
 
 
 def test_open_loop_failure_hint_still_offers_substeps():

@@ -20,7 +20,7 @@ import casadi as ca
 
 from .. import friction as fr
 
-__all__ = ["FrictionEstimate", "no_friction", "model_friction", "model_z_update", "EXACT_FROM"]
+__all__ = ["FrictionEstimate", "no_friction", "model_friction"]
 
 
 @dataclass(frozen=True)
@@ -47,25 +47,3 @@ def model_friction(v, z_hat, p, k_sm) -> FrictionEstimate:
     dF = ca.jacobian(F, ca.vertcat(vs, zs))
     F_v, dF_v, zdot_v = ca.substitute([F, dF, zdot], [vs, zs], [v, z_hat])
     return FrictionEstimate(F_v, lambda a: dF_v[0] * a + dF_v[1] * zdot_v, {"z_hat": zdot_v})
-
-
-EXACT_FROM = 0.5
-"""``a h`` from which :func:`model_z_update` takes the exact update instead of RK4's (the RK4
-update of ``z' = b - a z`` is the degree-4 Taylor polynomial of ``e^{-a h}``: 4e-4 relative off
-at ``a h = 0.5``, unstable beyond 2.785)."""
-
-
-def model_z_update(v, z_hat, p, k_sm, h, z_rk4):
-    """``z_hat`` after one controller sample ``h`` (s) with ``v`` held, as the sampled controller
-    advances it (:mod:`pneucas.controllers.sampled`).
-
-    With ``v`` held, ``z_hat' = v - a z_hat`` with ``a = sm(v)/g(v)`` (1/s) is linear, so the
-    update ``z e^{-a h} + v h phi1(a h)`` is exact (:func:`pneucas.friction.exact_decay`).  RK4's
-    update ``z_rk4`` is kept where ``a h < EXACT_FROM``: the thesis's seals (``a h`` below 0.07 at
-    1 ms on the thesis cylinder, so its runs do not move by one bit); beyond it, for stiff seals
-    (sigma0 of 1e5-1e7 N/m), the exact one, which RK4 would leave unstable at ``a h > 2.785``.
-    A pneucas scheme, not the thesis's (which integrates (3.10) by RK4).
-    """
-    g = fr.lugre_g(v, p.F_C, p.F_S, p.v_s, p.sigma0)
-    a = fr.smooth_abs(v, k_sm) / g
-    return ca.if_else(a * h < EXACT_FROM, z_rk4, fr.exact_decay(z_hat, a, v, h))

@@ -27,12 +27,12 @@ from types import SimpleNamespace
 
 import casadi as ca
 
+from ..friction import exact_decay
 from ..integrate import rk4_step
 from ..observers import pressure_observer_rates
 from ..params import symbolic
 from ..sensors import IDEAL, Sensors, fit_weights
 from . import Measurement, design, valve_command
-from .friction_comp import model_z_update
 
 __all__ = ["SampledController", "build_controller", "MEASURED", "REFERENCE"]
 
@@ -126,10 +126,11 @@ def build_controller(controller: str, compensation: str = "none", observer: str 
         parts += list(pressure_observer_rates(cont[n_l], cont[n_l + 1], hold[1], hold[2], hold[0], pc_ns, alpha))
     rhs = ca.Function("controller_rhs", [cont, ca.SX.sym("t"), ca.vertcat(hold, g, pc)], [ca.vertcat(*parts)])
     cont_next = rk4_step(rhs, period)(c[:n_l + n_o], 0, ca.vertcat(applied, m, g, pc)) if n_l + n_o else ca.SX(0, 1)
-    if "z_hat" in law_states:  # the feed-forward's bristle state: exact over the sample for stiff seals
-        i = law_states.index("z_hat")
-        z_next = model_z_update(m[1], c[i], pc_ns, options["k_sm"], period, cont_next[i])
-        cont_next = ca.vertcat(rows(cont_next, 0, i), z_next, rows(cont_next, i + 1, n_l + n_o))
+    for name in (n for n in BRISTLE_STATES if n in law_states):  # exact over the sample for stiff seals
+        i = law_states.index(name)
+        z_next = _bristle_update(rhs, cont, hold, g, pc, i, c[:n_l + n_o], ca.vertcat(applied, m), period)
+        cont_next = ca.vertcat(rows(cont_next, 0, i), ca.if_else(z_next[0] < EXACT_FROM, cont_next[i], z_next[1]),
+                               rows(cont_next, i + 1, n_l + n_o))
     c_next = ca.vertcat(cont_next, samples[:-1] if window else ca.SX(0, 1),
                         ca.vertcat(u, rows(c, n_l + n_o + n_w, len(names) - 1)) if pending else ca.SX(0, 1))
 
@@ -150,6 +151,33 @@ class _Law:
 
     def __call__(self, xi, m, g, pc):
         return self.function(xi, m, g, pc)
+
+
+BRISTLE_STATES = ("z_hat", "z0_hat", "z1_hat")
+"""The laws' bristle states: the feed-forward's ``z_hat`` (6.7) and DAB-SMC's observers
+(5.107)-(5.108).  With the sample's signals held each rate is ``b - a z`` with ``a = |v|/g``
+(``sm(v)/g`` for (6.7)) and ``b`` held, so the update over the sample is exact
+(:func:`pneucas.friction.exact_decay`)."""
+
+EXACT_FROM = 0.5
+"""``a h`` from which a bristle state takes its exact update instead of the controller's RK4
+(RK4's update of ``z' = b - a z`` is the degree-4 Taylor polynomial of ``e^{-a h}``: 4e-4
+relative off at ``a h = 0.5``, unstable beyond 2.785).  The thesis's seals stay below 0.07 at
+1 ms, so their runs keep RK4's arithmetic bit for bit; stiff seals (sigma0 of 1e5-1e7 N/m) reach
+``a h`` of 1e2-1e4 at speed.  A pneucas scheme, not the thesis's."""
+
+
+def _bristle_update(rhs, cont, hold, g, pc, i, c0, held, h):
+    """``(a h, z_exact)`` of state ``i`` of ``rhs`` over one sample ``h`` from ``c0`` with ``held``
+    signals: ``a = -d rate_i/d z_i``, ``b = rate_i`` at ``z_i = 0``; both must not depend on any
+    controller state (checked, so that the update is exact)."""
+    rate = rhs(cont, 0, ca.vertcat(hold, g, pc))[i]
+    a = -ca.jacobian(rate, cont[i])
+    b = ca.substitute(rate, cont[i], ca.SX(0))
+    if ca.depends_on(ca.vertcat(a, b), cont):
+        raise RuntimeError(f"bristle state {i}: its rate is not b - a z with a, b independent of the states")
+    a0, b0 = ca.substitute([a, b], [hold], [held])
+    return a0 * h, exact_decay(c0[i], a0, b0, h)
 
 
 def _law_function(d, compensation, options, acc_observer, g, g_ns, pc, pc_ns) -> _Law:
