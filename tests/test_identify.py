@@ -46,12 +46,15 @@ def _good(n=50):
     (lambda t, u, x, p: (t * np.r_[np.ones(20), 1.5 * np.ones(30)], u, x, p, ""), "t is not uniform"),
     (lambda t, u, x, p: (t, u, x, np.r_[p[:7], np.nan, p[8:]], ""), "row 9, column P1: nan is not a finite number"),
     (lambda t, u, x, p: (t, u, np.r_[x[:4], 0.3, x[5:]], p, ""), "row 6: x_p = 0.3 m lies outside the stroke"),
+    (lambda t, u, x, p: (t, u, x, p, "twice_x"), "column 'x_p' appears more than once"),  # issue 21 item 3
 ])
 def test_bad_data_is_named(tmp_path, mutate, needle):
     t, u, x, p, how = mutate(*_good())
     path = tmp_path / "d.csv"
     if how == "drop_x":
         np.savetxt(path, np.column_stack([t, u, p]), delimiter=",", header="t,u,P1", comments="")
+    elif how == "twice_x":  # a second x_p column (e.g. pasted from another record): it used to take the first
+        np.savetxt(path, np.column_stack([t, u, x, 2 * x]), delimiter=",", header="t,u,x_p,x_p", comments="")
     else:
         _write_csv(path, t, u, x, p)
     with pytest.raises(DataError, match=needle.replace("(", r"\(")):

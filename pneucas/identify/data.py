@@ -85,6 +85,10 @@ def load_experiment(path: str | Path, stroke: float) -> Experiment:
     if not rows:
         raise DataError(f"{path}: empty file (expected a header row with {', '.join(REQUIRED)})")
     header = [h.strip() for h in rows[0]]
+    repeated = sorted({h for h in header if h and header.count(h) > 1})
+    if repeated:
+        raise DataError(f"{path}: column {', '.join(map(repr, repeated))} appears more than once in the header "
+                        "(which one is the data?)")
     for col in REQUIRED:
         if col not in header:
             raise DataError(f"{path}: missing column {col!r} (required: {', '.join(REQUIRED)}; optional: "
