@@ -117,7 +117,10 @@ def closed_loop_panels(res: SimResult) -> tuple[Panel, ...]:
         ("friction [N]", (("F_f", "F_f", 1.0),) + ((("F_f_hat", "F_f_hat", 1.0),) if "F_f_hat" in has else ())),
     ]
     if "a_hat" in has:
-        panels.append(("acceleration [m/s^2]", (("a_p", "a_p", 1.0), ("a_hat", "a_hat", 1.0))))
+        # the law's estimate: its model part (A2 P_L - F_hat)/M ((5.29), (5.134)) departs from a_p by the
+        # friction-estimate error over M and by pressure noise, so it may swing where a_p does not
+        panels.append(("acceleration [m/s^2]", (("a_p", "a_p", 1.0),
+                                               ("a_hat", "a_hat (law's estimate: off by (F_f - F_f_hat)/M)", 1.0))))
     return tuple(panels)
 
 

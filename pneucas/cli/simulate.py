@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import textwrap
+
 
 from .._outputs import Outputs
 from .common import (UsageError, check_steps, integer, load_input, load_params, load_reference, load_sensors,
@@ -92,9 +94,11 @@ def run(args) -> None:
                                    controller_params=load_params(args.controller_params or args.params),
                                    backend=args.backend, sensors=sensors, substeps=args.substeps)
         panels = closed_loop_panels(res)
-        title = (f"{args.controller}, {args.trajectory}, friction {args.friction}, compensation "
-                 f"{args.compensation or 'none'}, observer {args.observer or 'none'} ({gains.label})")
+        title = (f"{args.controller}, {trajectory}, friction {args.friction}, compensation "
+                 f"{args.compensation or 'none'}, observer {args.observer or 'none'}, sensors "
+                 f"{sensors.label or args.sensors or 'ideal'} ({gains.label})")
     record = measured(res, sensors) if args.record == "measured" else res
+    title = textwrap.fill(title, 90)  # a long title on lines that fit the 8-inch figure
     with outs:
         outs.stage(out, record.to_csv)
         outs.stage(plot, lambda path: save_figure(plot_panels(res, panels, title), path))
