@@ -39,12 +39,14 @@ from pathlib import Path
 import numpy as np
 
 from ._optional import require
+from ._pool import fork_context, worker_pool
 from ._toml import finite_real, read_toml
 from .batch import GROUPS, METRICS, BatchResult, Draw, Scenario, run_batch
 from .gains import load_gains
 from .params import ParameterError, Params, load
 
-__all__ = ["MonteCarloSpec", "SpecError", "load_spec", "make_draws", "run", "write_results", "executor_for"]
+__all__ = ["MonteCarloSpec", "SpecError", "load_spec", "make_draws", "run", "write_results", "executor_for",
+           "check_scheduler", "CONNECT_TIMEOUT"]
 
 _KEYS = {"controller", "trajectory", "friction", "compensation", "observer", "duration", "dt", "gains", "params",
          "draws", "seed", "distributions"}
@@ -139,25 +141,58 @@ def make_draws(spec: MonteCarloSpec) -> tuple[list[Draw], dict[str, np.ndarray]]
     return draws, factors
 
 
+CONNECT_TIMEOUT = 10.0
+"""s: how long :func:`executor_for` tries to reach a scheduler address (dask's own default is 30 s)."""
+
+_SCHEMES = ("tcp", "tls")
+
+
+def check_scheduler(address: str) -> None:
+    """Check the form of a scheduler address, ``"local"`` or ``[tcp|tls://]host:port`` with a port
+    in 1..65535, before any connection is tried; raises :class:`SpecError` naming ``scheduler``."""
+    if address == "local":
+        return
+    scheme, sep, rest = address.partition("://")
+    if not sep:
+        scheme, rest = "tcp", address
+    host, colon, port = rest.rpartition(":")
+    if scheme not in _SCHEMES or not colon or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise SpecError(f"scheduler: {address!r} is not a scheduler address (expected 'local' or "
+                        f"{'|'.join(_SCHEMES)}://host:port with a port in 1..65535)")
+
+
 @contextlib.contextmanager
-def executor_for(workers: int | None = None, scheduler: str | None = None):
-    """The executor to run on: a process pool of ``workers`` (default: all cores), or, with
-    ``scheduler``, a dask.distributed cluster: ``"local"`` starts a ``LocalCluster`` of
-    ``workers`` single-threaded worker processes, anything else is a scheduler address
-    (``tcp://host:8786``).  Yields ``(executor, description)``."""
+def executor_for(workers: int | None = None, scheduler: str | None = None, timeout: float = CONNECT_TIMEOUT):
+    """The executor to run on: a process pool of ``workers`` (default: all cores; it stops at once
+    on Ctrl-C, :func:`pneucas._pool.worker_pool`), or, with ``scheduler``, a dask.distributed
+    cluster: ``"local"`` starts a ``LocalCluster`` of ``workers`` single-threaded worker
+    processes, anything else is a scheduler address (``tcp://host:8786``, :func:`check_scheduler`)
+    tried for ``timeout`` s.  Yields ``(executor, description)``.
+
+    Raises
+    ------
+    SpecError
+        A malformed address; a scheduler not reached within ``timeout`` (one line, naming it).
+    """
     if scheduler is None:
-        with cf.ProcessPoolExecutor(max_workers=workers) as pool:
+        with worker_pool(workers, fork_context()) as pool:
             yield pool, f"process pool ({pool._max_workers} workers)"
         return
+    check_scheduler(scheduler)
     distributed = require("dask.distributed", "dask")
     Client, LocalCluster = distributed.Client, distributed.LocalCluster
     if scheduler == "local":
         with LocalCluster(n_workers=workers or 2, threads_per_worker=1, processes=True, dashboard_address=None) as c, \
                 Client(c) as client:
             yield client.get_executor(), f"dask LocalCluster ({workers or 2} workers)"
-    else:
-        with Client(scheduler) as client:
-            yield client.get_executor(), f"dask scheduler {scheduler}"
+        return
+    try:
+        client = Client(scheduler, timeout=timeout)
+    except OSError as exc:  # dask raises OSError (TimeoutError) when nobody answers
+        raise SpecError(f"scheduler {scheduler}: no answer within {timeout:g} s ({type(exc).__name__}; "
+                        "--connect-timeout waits longer)") from None
+    with client:
+        yield client.get_executor(), f"dask scheduler {scheduler}"
 
 
 def run(spec: MonteCarloSpec, executor: cf.Executor, progress=None) -> tuple[BatchResult, dict]:

@@ -13,10 +13,16 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import json
+import os
+import signal
+import socket
+import subprocess
+import time
 
 import numpy as np
 import pytest
 
+from conftest import _default_sigint, _pneucas_command
 from pneucas.batch import FRICTION_GROUP
 from pneucas.montecarlo import SpecError, load_spec, make_draws, run, write_results
 from pneucas.simulate import simulate_closed_loop
@@ -119,21 +125,31 @@ def _rk4_gain(z):
 
 
 def test_a_failing_draw_is_reported_not_raised(tmp_path):
-    """tau down to 0.1 % of nominal: RK4 at 1 ms amplifies the spool mode of the fastest valves
-    (|R(-dt/tau)| > 1); those that grow tenfold a step blow up within the run and are reported."""
+    """A valve of tau = 5.5e-6 s +-5 %: each draw runs with the fewest RK4 sub-steps that keep
+    the spool mode x_v' = -x_v/tau stable (pneucas.plant.step.plan); a draw whose spool RK4
+    amplifies even with MAX_SUBSTEPS sub-steps (|R(-dt/(64 tau))| > 1, tau < 5.61e-6 s) is
+    reported failed with the plan's one line, not raised, and the others run (all with 64
+    sub-steps: one closed loop to build)."""
+    from pneucas.integrate import MAX_SUBSTEPS
+    from pneucas.params import CANONICAL_PATH
+
+    canonical = CANONICAL_PATH.read_text()
+    assert canonical.count("\ntau = 2e-3 ") == 1
+    (tmp_path / "fast_valve.toml").write_text(canonical.replace("\ntau = 2e-3 ", "\ntau = 5.5e-6 "))
     path = tmp_path / "stiff.toml"
-    text = SPEC.format(draws=40).replace("A = { normal = 0.02 }", "tau = { uniform = 0.999 }")
-    path.write_text('trajectory = "dsine"\n' + text)  # the valve opens at once (x_d' = 0.1 m/s at t = 0)
+    text = SPEC.format(draws=16).replace("A = { normal = 0.02 }", "tau = { uniform = 0.05 }")
+    path.write_text('params = "fast_valve.toml"\n' + text)
     spec = load_spec(path)
+    assert spec.base.tau == 5.5e-6
     with cf.ThreadPoolExecutor(2) as ex:
         result, factors = run(spec, ex)
-    gain = _rk4_gain(-1e-3 / (factors["tau"] * spec.base.tau))
-    assert (gain >= 10).any() and (gain <= 1).any()
-    assert result.ok[gain <= 1].all() and not result.ok[gain >= 10].any()
+    gain = _rk4_gain(-1e-3 / MAX_SUBSTEPS / (factors["tau"] * spec.base.tau))
+    assert (gain > 1).any() and (gain < 1).any()
+    assert result.ok.tolist() == (gain < 1).tolist()
     write_results(result, factors, spec, tmp_path / "o")
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
-    assert [f["draw"] for f in summary["failures"]] == np.flatnonzero(~result.ok).tolist()
-    assert all("became" in f["error"] for f in summary["failures"])
+    assert [f["draw"] for f in summary["failures"]] == np.flatnonzero(gain > 1).tolist()
+    assert all("tau" in f["error"] and "\n" not in f["error"] for f in summary["failures"])
     rows = [r.split(",") for r in (tmp_path / "o" / "draws.csv").read_text().splitlines()[1:]]
     assert all((r[4] == "0") == (r[5] == "nan") for r in rows)
 
@@ -145,3 +161,63 @@ def test_cli_refuses_a_foreign_output_folder_before_running(run_main, spec_file,
     assert rc == 2 and len(err.strip().splitlines()) == 1 and "notes.txt" in err
     assert "montecarlo:" not in err  # refused before any draw ran
     assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["notes.txt"]
+
+
+# -- Ctrl-C and the scheduler (issue 21 item 5) ------------------------------------------------
+
+def test_ctrl_c_stops_at_once_on_a_line_of_its_own(tmp_path):
+    """Ctrl-C after the first progress update: the workers are terminated (it took 4.5 s, the
+    workers finishing their chunks), the progress line is ended before the one-line message."""
+    (tmp_path / "mc.toml").write_text(SPEC.format(draws=40).replace("duration = 0.3", "duration = 2.0"))
+    proc = subprocess.Popen(_pneucas_command() + ["montecarlo", "mc.toml", "--out", "o", "--workers", "2"],
+                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
+                            preexec_fn=_default_sigint)
+    try:
+        err = b""
+        while b"montecarlo: " not in err:
+            chunk = os.read(proc.stderr.fileno(), 4096)
+            assert chunk, err
+            err += chunk
+        t0 = time.perf_counter()
+        os.killpg(proc.pid, signal.SIGINT)
+        out, rest = proc.communicate(timeout=60)
+        stop = time.perf_counter() - t0
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    err = (err + rest).decode()
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    bar, message = err.rsplit("\n", 2)[-3:-1]
+    assert bar.startswith("\rmontecarlo: ") and " 100 % " not in bar and message == "pneucas: interrupted"
+    assert stop < 2.0, stop
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mc.toml"]
+
+
+@pytest.mark.parametrize("address", ["foo", "tcp://127.0.0.1:99999", "inproc://x", "tcp://:8786", ""])
+def test_a_malformed_scheduler_address_is_refused_before_any_work(run_main, spec_file, tmp_path, address):
+    rc, out, err = run_main(["montecarlo", spec_file, "--out", tmp_path / "o", "--scheduler", address])
+    assert rc == 2 and err.count("\n") == 1 and err.startswith(f"pneucas: error: scheduler: {address!r} is not"), err
+    assert not (tmp_path / "o").exists()
+
+
+def test_connect_timeout_needs_a_scheduler(run_main, spec_file, tmp_path):
+    rc, out, err = run_main(["montecarlo", spec_file, "--out", tmp_path / "o", "--connect-timeout", "1"])
+    assert (rc, err) == (2, "pneucas: error: --connect-timeout: only with --scheduler ADDRESS\n")
+
+
+def test_a_scheduler_nobody_listens_on_is_one_line_within_the_timeout(spec_file, tmp_path):
+    """It was a 47-line traceback, exit 1; then one line after dask's 30 s."""
+    pytest.importorskip("distributed", reason="needs the 'dask' extra")
+    with socket.socket() as s:  # a port that was free a moment ago: nobody listens on it
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    t0 = time.perf_counter()
+    proc = subprocess.run(_pneucas_command() + ["montecarlo", str(spec_file), "--out", "o", "--scheduler",
+                                                f"tcp://127.0.0.1:{port}", "--connect-timeout", "1"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    wall = time.perf_counter() - t0
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert proc.stderr.startswith(f"pneucas: error: scheduler tcp://127.0.0.1:{port}: no answer within 1 s")
+    assert wall < 15  # start-up (imports) + 1 s, not dask's 30 s
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mc.toml"]

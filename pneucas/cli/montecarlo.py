@@ -6,7 +6,7 @@ import sys
 import time
 
 from .._outputs import Outputs
-from .common import integer
+from .common import UsageError, integer, positive_float
 
 __all__ = ["add", "run"]
 
@@ -17,6 +17,8 @@ def add(sub) -> None:
     mc.add_argument("--out", required=True, help="output folder (draws.csv, summary.json, histograms.png)")
     mc.add_argument("--workers", type=integer(1), help="worker processes (default: all cores; LocalCluster: 2)")
     mc.add_argument("--scheduler", help="dask scheduler address (tcp://host:8786), or 'local' for a LocalCluster")
+    mc.add_argument("--connect-timeout", type=positive_float, default=None, metavar="S",
+                    help="s to try to reach the --scheduler address (default 10)")
     mc.set_defaults(run=run)
 
 
@@ -25,18 +27,22 @@ def run(args) -> None:
 
     outs = Outputs(inputs=[args.spec])
     out = outs.folder("--out", args.out, owner="montecarlo")
+    if args.scheduler is not None:
+        mc.check_scheduler(args.scheduler)
+    elif args.connect_timeout is not None:
+        raise UsageError("--connect-timeout: only with --scheduler ADDRESS")
     spec = mc.load_spec(args.spec)
     mc.make_draws(spec)  # a bad draw is reported before any worker starts
     t0, c0 = time.perf_counter(), _cpu()
+    progress = _Progress()
+    timeout = mc.CONNECT_TIMEOUT if args.connect_timeout is None else args.connect_timeout
     try:
-        with mc.executor_for(args.workers, args.scheduler) as (executor, what):
-            result, factors = mc.run(spec, executor, _Progress())
+        with mc.executor_for(args.workers, args.scheduler, timeout) as (executor, what):
+            result, factors = mc.run(spec, executor, progress)
     except ImportError as exc:
         raise mc.SpecError(f"--scheduler: {exc}") from exc
-    except OSError as exc:  # the scheduler cannot be reached (dask raises OSError / TimeoutError)
-        if args.scheduler is None:
-            raise
-        raise mc.SpecError(f"--scheduler {args.scheduler}: {exc}") from exc
+    finally:  # an interruption or error message starts on a line of its own
+        progress.end_line()
     wall, cpu = time.perf_counter() - t0, _cpu() - c0
     with outs:
         outs.stage(out, lambda tmp: mc.write_results(result, factors, spec, tmp))
@@ -51,15 +57,24 @@ class _Progress:
 
     def __init__(self, stream=None, width: int = 30):
         self.stream, self.width, self.t0 = stream or sys.stderr, width, time.perf_counter()
+        self.open = False  # a line is written without its newline
 
     def __call__(self, done: int, total: int) -> None:
         filled = int(self.width * done / total)
         bar = "=" * filled + " " * (self.width - filled)
         self.stream.write(f"\rmontecarlo: {done}/{total} draws [{bar}] {100 * done / total:3.0f} % "
                           f"{time.perf_counter() - self.t0:.1f} s")
+        self.open = True
         if done == total:
-            self.stream.write("\n")
+            self.end_line()
         self.stream.flush()
+
+    def end_line(self) -> None:
+        """End the progress line if it is open (before an interruption or error message)."""
+        if self.open:
+            self.stream.write("\n")
+            self.stream.flush()
+            self.open = False
 
 
 def _cpu() -> float:
