@@ -25,7 +25,7 @@ from .gains import _DIVISORS, Gains, shipped
 from .lyapunov.check import ALL_STATES, Claim, Setting, Verdict, decide
 from .lyapunov.claims import (backstepping_claims, cascade_claims, dabsmc_claims, dabsmc_errors, dabsmc_residual,
                               observer_claims_5134, sign_terms, smc_claims, smc_surface)
-from .lyapunov.design_model import floor_verdict
+from .lyapunov.design_model import b_verdict, floor_verdict
 from .lyapunov.envelope import derivation, describe, envelope
 from .lyapunov.exact import Exact, is_identity
 from .lyapunov.field import build_field, design_pressure_rates
@@ -334,13 +334,14 @@ def _pressure_observer(params, env, st):
 
 
 def _design_model(f, st, params, env):
-    """(5.18): the plant's P_L' equals p + b_hat A_v on the envelope; (5.17)-floor: where (for
-    the law's floor, ``params``: the design model)."""
+    """(5.18): the plant's P_L' equals p + b_hat A_v on the envelope; (5.18)-b: the law's b equals
+    the plant's where the floor is inactive; (5.17)-floor: where that is (for the law's floor,
+    ``params``: the design model)."""
     plant = f.signals["P_L_dot_plant"]
     claim = Claim("(5.18)", "P_Delta' = p + b A_v with b_hat = b (the law's b equals the plant's)", plant,
                   f.signals["p"] + f.signals["N"],
                   correction="b_hat != b where the law's psi floor is active (see (5.17)-floor)")
-    return [decide(claim, st), floor_verdict(params, env)]
+    return [decide(claim, st), b_verdict(f, st, params, env), floor_verdict(params, env)]
 
 
 # -- laws from their targets ------------------------------------------------------------------

@@ -7,11 +7,15 @@ import numpy as np
 import pytest
 from scipy.optimize import bisect, minimize_scalar
 
-from pneucas.lyapunov.design_model import margins
-from pneucas.lyapunov.envelope import LIMITED, THESIS_BOX, BoxError, envelope, valve_velocity
+import pneucas.lyapunov.field as field_mod
+from pneucas.controllers.base import pneumatic_terms
+from pneucas.gains import shipped
+from pneucas.lyapunov.design_model import b_verdict, floor_verdict, margins
+from pneucas.lyapunov.envelope import LIMITED, THESIS_BOX, BoxError, envelope, load_box, valve_velocity
+from pneucas.lyapunov.field import build_field
 from pneucas.params import Params
 from pneucas.plant import chamber, flow
-from pneucas.verify import VerifyError, verify
+from pneucas.verify import VerifyError, _Models, verify
 
 P = Params.canonical()
 # bore 25 mm, stroke 200 mm, 1.2 kg, 6 bar gauge supply, a valve 1/8 the thesis's, NBR seals (issue 20)
@@ -122,8 +126,66 @@ def test_verify_decides_on_the_file():
     assert by_id["(5.50)"]["verdict"] == "holds identically" and by_id["(5.55)"]["verdict"] == "holds under assumption"
     floor = by_id["(5.17)-floor"]
     m = margins(SMALL.vector())
-    assert f"[P_atm + {m['exhausting'][1]:g}, P_s - {m['charging'][1]:g}] Pa" in floor["detail"]
+    lo, hi = SMALL.P_atm + m["exhausting"][1], SMALL.P_s - m["charging"][1]  # computed from the file, not typed
+    assert f"proven above the floor for P in [{lo:.10g}, {hi:.10g}] Pa" in floor["detail"]
+    assert f"P_atm + {m['exhausting'][1]:g} to P_s - {m['charging'][1]:g}" in floor["detail"]
     assert floor["charging"]["inner"]["P"][1] == 701325.0 - m["charging"][1]
+    assert by_id["(5.18)-b"]["verdict"] == "holds" and by_id["(5.18)-b"]["domain"]["P1"] == [lo, hi]
+
+
+def test_the_floor_detail_follows_the_box_and_never_bisects_an_inverted_interval():
+    m = margins(P.vector())
+    v = floor_verdict(P, envelope(P, {"P": (2e5, 3e5)}))  # inside both margins: the floor is never active
+    assert v.verdict == "holds" and v.evidence["charging"]["inner"]["P"] == [2e5, 3e5]
+    top = floor_verdict(P, envelope(P, {"P": (P.P_s - 10.0, P.P_s)}))  # within P_s's margin (20 Pa) only
+    assert top.verdict == "does not hold" and top.evidence["charging"]["inner"] == {"P": None, "method": "empty"}
+    assert "proven above the floor" not in top.detail
+    assert m["charging"][1] == 20.0
+    with pytest.raises(BoxError, match="^box: P = "):  # above P_s: refused, not decided
+        envelope(P, {"P": (P.P_s, P.P_s + 1e3)})
+
+
+def _wrong_b(m, p):
+    """pneumatic_terms with psi_2/V1 for psi_2/V2 in b (the mistake (5.18) cannot see past the floor)."""
+    pt, bp, bm = pneumatic_terms(m, p)
+    V1, V2 = chamber.volumes(m.x_p, p.V01, p.V02, p.A1, p.A2, p.L)
+    rRT = p.r * p.R * p.T
+    gas = (p.C_d, p.T, p.R, p.r)
+    psi2_plus, psi2_minus = flow.nozzle_flux(m.P2, p.P_atm, *gas), flow.nozzle_flux(p.P_s, m.P2, *gas)
+    return pt, bp + rRT * psi2_plus * (1 / V1 - 1 / V2), bm + rRT * psi2_minus * (1 / V1 - 1 / V2)
+
+
+def test_a_wrong_b_in_the_law_is_refuted_where_the_floor_is_inactive(monkeypatch):
+    env = envelope(P)
+    verdicts = {}
+    for case in ("law", "wrong"):
+        build_field.cache_clear()
+        if case == "wrong":
+            monkeypatch.setattr(field_mod, "pneumatic_terms", _wrong_b)
+        models = _Models(P, P)
+        g = shipped("backstepping")
+        f = models.field("backstepping", "model", g.options)
+        st = models.setting(f, g, env, 500, 1, 0)
+        verdicts[case] = b_verdict(f, st, P, env)
+    monkeypatch.undo()
+    build_field.cache_clear()
+    assert verdicts["law"].verdict == "holds" and verdicts["law"].method == "identity"
+    wrong = verdicts["wrong"]
+    assert wrong.verdict == "does not hold" and wrong.method == "counterexample"
+    point = wrong.evidence["counterexample"]["point"]
+    lo, hi = wrong.domain["P1"]
+    assert lo <= point["P1"] <= hi and lo <= point["P2"] <= hi  # where the floor is inactive
+    assert wrong.evidence["counterexample"]["enclosure"][0] > 0 or wrong.evidence["counterexample"]["enclosure"][1] < 0
+
+
+@pytest.mark.parametrize("text, suffix", [('{"v_p": [-1, 1], "v_p": [-2, 2]}', ".json"),
+                                          ("v_p = [-1, 1]\nv_p = [-2, 2]\n", ".toml")])
+def test_a_box_file_with_a_repeated_key_is_refused(tmp_path, text, suffix):
+    path = tmp_path / ("box" + suffix)
+    path.write_text(text)
+    with pytest.raises(BoxError) as err:
+        load_box(path)
+    assert "\n" not in str(err.value) and ("'v_p' is given twice" in str(err.value) or "invalid TOML" in str(err.value))
 
 
 def test_verify_refuses_what_it_cannot_decide():

@@ -149,6 +149,16 @@ def describe(env: dict, names) -> dict:
     return {n: [float(env[n][0]), float(env[n][1])] for n in names}
 
 
+def _unique(path, pairs) -> dict:
+    """A JSON object whose keys are unique (json keeps the last of repeated keys silently)."""
+    seen = set()
+    for key, _ in pairs:
+        if key in seen:
+            raise BoxError(f"{path}: {key!r} is given twice")
+        seen.add(key)
+    return dict(pairs)
+
+
 def load_box(path: str | Path) -> dict:
     """A user box from JSON or TOML: ``{name: [lo, hi]}`` with finite ``lo <= hi``.
 
@@ -156,11 +166,13 @@ def load_box(path: str | Path) -> dict:
     path = Path(path)
     if path.suffix == ".json":
         try:
-            data = json.loads(path.read_text())
+            data = json.loads(path.read_text(), object_pairs_hook=lambda pairs: _unique(path, pairs))
         except (OSError, ValueError) as exc:
+            if isinstance(exc, BoxError):
+                raise
             raise BoxError(f"{path}: cannot read the box ({exc.__class__.__name__}: {exc})") from None
     else:
-        data = read_toml(path, "box file", BoxError)
+        data = read_toml(path, "box file", BoxError)  # TOML itself refuses a repeated key
     if not isinstance(data, dict):
         raise BoxError(f"{path}: the box must be a table name = [lo, hi]")
     known = _derived(Params.canonical())

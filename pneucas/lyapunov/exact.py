@@ -30,10 +30,12 @@ from dataclasses import dataclass
 from fractions import Fraction
 
 import casadi as ca
+import numpy as np
 
+from .interval import Interval
 from .tape import OPS, Tape, UnsupportedOp
 
-__all__ = ["Exact", "Degree", "IdentityResult", "is_identity", "identities", "exact_values", "S_BITS"]
+__all__ = ["Exact", "OnBox", "Degree", "IdentityResult", "is_identity", "identities", "exact_values", "S_BITS"]
 
 S_BITS = 62
 """Points and atoms are drawn from sets of size ``S = 2^S_BITS``."""
@@ -117,6 +119,54 @@ class Exact:
         if name in _ATOMS:
             return self._oracle(name, *a)
         raise UnsupportedOp(f"exact arithmetic: no rule for CasADi operation {name!r}")
+
+
+class OnBox(Exact):
+    """:class:`Exact` paired with the interval enclosures over ``n`` boxes: values ``(q, (lo, hi))``.
+
+    An operation whose outcome the enclosures decide alike on every box takes its decided form
+    instead of an atom: a comparison or logic operation with a point enclosure (0 or 1),
+    ``fmax(a, b) = a`` where ``a >= b`` on the box (``fmin`` alike), ``|a| = +-a`` and
+    ``sign(a) = +-1`` for a one-signed ``a``.  On the box each decided operation equals its
+    decided form, so an expression that then vanishes identically (in the free symbols and the
+    remaining atoms) vanishes at every point of the boxes: an identity *on their union*.  The degree
+    bound of :class:`Degree` still holds (each decided form has at most the atom form's degree).
+    """
+
+    def __init__(self, salt: int, n: int = 1, enclosures: list | None = None):
+        super().__init__(salt)
+        self.iv = Interval(n)
+        # the enclosures do not depend on the random point: a replay of the same tape reuses them
+        self.enclosures = [] if enclosures is None else enclosures
+        self._next = 0 if enclosures is not None else None
+
+    def const(self, c):
+        return Fraction(c), self.iv.const(c)
+
+    def apply(self, op, *a):
+        q = [v[0] for v in a]
+        if self._next is None:
+            enc = self.iv.apply(op, *(v[1] for v in a))
+            self.enclosures.append(enc)
+        else:
+            enc = self.enclosures[self._next]
+            self._next += 1
+        return self._decided(OPS[op], q, [v[1] for v in a], enc), enc
+
+    def _decided(self, name, q, box, enc):
+        x = box[0]
+        if name in ("lt", "le", "eq", "ne", "not", "and", "or") and np.all(enc[0] == enc[0][0]) and np.all(enc[1] == enc[0][0]):
+            return Fraction(float(enc[0][0]))
+        if name in ("fmin", "fmax"):
+            y = box[1]
+            x_wins = np.all(x[0] >= y[1]) if name == "fmax" else np.all(x[1] <= y[0])
+            y_wins = np.all(y[0] >= x[1]) if name == "fmax" else np.all(y[1] <= x[0])
+            if x_wins or y_wins:
+                return q[0] if x_wins else q[1]
+        positive, negative = np.all(x[0] > 0), np.all(x[1] < 0)
+        if name in ("fabs", "sign") and (positive or negative):
+            return (q[0] if positive else -q[0]) if name == "fabs" else Fraction(1 if positive else -1)
+        return super().apply(getattr(ca, "OP_" + name.upper()), *q)
 
 
 @dataclass(frozen=True)
@@ -217,8 +267,13 @@ def is_identity(expr: ca.SX, inputs: list, fixed: dict, k: int = 3, seed: int = 
     return identities(ca.SX(expr), inputs, fixed, k, seed)[0]
 
 
-def identities(exprs: ca.SX, inputs: list, fixed: dict, k: int = 3, seed: int = 0) -> list[IdentityResult]:
-    """:func:`is_identity` for every entry of the column ``exprs``, from one replay per point."""
+def identities(exprs: ca.SX, inputs: list, fixed: dict, k: int = 3, seed: int = 0,
+               box: dict | None = None) -> list[IdentityResult]:
+    """:func:`is_identity` for every entry of the column ``exprs``, from one replay per point.
+
+    ``box``: free input index -> ``(lo, hi)``, arrays of shape (entries, n_boxes): decide
+    identities on the union of those boxes, with the operations their enclosures decide alike in
+    their decided form (:class:`OnBox`)."""
     f = ca.Function("identity", inputs, [ca.densify(ca.vec(exprs))])
     tape = Tape(f)
     deg = Degree()
@@ -229,14 +284,22 @@ def identities(exprs: ca.SX, inputs: list, fixed: dict, k: int = 3, seed: int = 
     rng = random.Random(seed)
     first_nonzero = [None] * len(degs)
     done = tries = 0
+    enclosures = None  # OnBox's, from the first replay
     while done < k:
         tries += 1
         if tries > 10 * k:
             raise ZeroDivisionError(f"{f.name()}: division by zero at every random point")
         point = [fixed_exact[i] if i in fixed else [Fraction(rng.randrange(-(1 << S_BITS), 1 << S_BITS)) for _ in range(n)]
                  for i, n in enumerate(tape.n_in)]
+        salt = rng.getrandbits(64)
         try:
-            values = tape.run(point, Exact(rng.getrandbits(64)))[0]
+            if box is None:
+                values = tape.run(point, Exact(salt))[0]
+            else:
+                n_boxes = np.shape(next(iter(box.values()))[0])[1]
+                arith = OnBox(salt, n_boxes, enclosures)
+                values = [v[0] for v in tape.run(_paired(point, fixed, box, n_boxes), arith)[0]]
+                enclosures = arith.enclosures
         except ZeroDivisionError:
             continue
         done += 1
@@ -254,4 +317,16 @@ def identities(exprs: ca.SX, inputs: list, fixed: dict, k: int = 3, seed: int = 
             out.append(IdentityResult(True, 0.0, 0, 0, done))
         else:
             out.append(IdentityResult(True, min(1.0, per_point) ** done, d.num, deg.atoms, done))
+    return out
+
+
+def _paired(point, fixed, box, n):
+    """Exact point values paired with their intervals: fixed inputs as points, free ones as the boxes."""
+    out = []
+    for i, vals in enumerate(point):
+        if i in fixed:
+            out.append([(q, (np.full(n, float(v)), np.full(n, float(v)))) for q, v in zip(vals, fixed[i])])
+        else:
+            lo, hi = (np.asarray(b, float) for b in box[i])
+            out.append([(q, (lo[j], hi[j])) for j, q in enumerate(vals)])
     return out

@@ -31,7 +31,7 @@ from ..controllers.base import area_ratios, control_gain, pneumatic_terms
 from ..params import symbolic
 from ..plant import chamber, flow, piston
 
-__all__ = ["Field", "build_field", "PLANT", "plant_rates", "load_rate", "design_pressure_rates"]
+__all__ = ["Field", "build_field", "PLANT", "plant_rates", "plant_b", "load_rate", "design_pressure_rates"]
 
 PLANT = ("P1", "P2", "v_p", "x_p", "z")
 REF = ("x_d", "xd1", "xd2", "xd3")
@@ -56,7 +56,9 @@ class Field:
         name: the plant's unless ``pc`` is given).
     p, g : the plant's parameter and gain symbol vectors (inputs of any Function built from the field).
     signals : the law's diagnostics (``s``, ``e2``, ``F_f_hat`` ...), ``A_v``, ``N``, ``F_f``,
-        ``p`` (the plant's (5.14) term), ``P_L_dot_plant`` (the plant's load-pressure rate).
+        ``p`` (the plant's (5.14) term), ``P_L_dot_plant`` (the plant's load-pressure rate),
+        ``b_law`` (the law's ``(b_plus, b_minus)`` of (5.17), floored) and ``b_plant`` (the
+        plant's, :func:`plant_b`).
     extra : symbols that are inputs but not states (``xd4``).
     pc : the design model's parameter vector (the controller's file), or None when it is ``p``.
     """
@@ -99,6 +101,16 @@ def plant_rates(P1, P2, v_p, x_p, z, A_v, p):
     return (chamber.pressure_rate(P1, V1, p.A1 * v_p, m1, p.alpha, p.R, p.T),
             chamber.pressure_rate(P2, V2, -p.A2 * v_p, m2, p.alpha, p.R, p.T),
             piston.acceleration(piston.pneumatic_force(P1, P2, p.P_atm, p.A1, p.A2), F_f, 0.0, p.M), v_p, zdot, F_f)
+
+
+def plant_b(P1, P2, v_p, x_p, z, p, direction: float):
+    """The plant's ``b`` for one flow direction (``direction`` = 1: ``A_v > 0``, -1: ``A_v < 0``):
+    ``(P_L'(A_v = direction) - P_L'(0))/direction``, exact since the plant's ``P_L'`` is ``p + b A_v``
+    on each side (2.21) with ``m_i' = A_v psi_i`` (2.7), Pa/(m^2 s)."""
+    def rate(A_v):
+        return load_rate(*plant_rates(P1, P2, v_p, x_p, z, A_v, p)[:2], p)
+
+    return (rate(direction) - rate(0.0)) / direction
 
 
 def load_rate(P1_dot, P2_dot, p):
@@ -166,5 +178,6 @@ def build_field(controller: str, compensation: str, options: tuple = (), variant
     sym = SimpleNamespace(**dict(zip(names, list(plant) + xi + ref)), xd4=xd4, **gn,
                           **{n: getattr(cn, n) for n in vars(cn)})
     signals = {**res.signals, "A_v": A_v, "N": res.N, "F_f": F_f, "a_true": a_true, "p": p_term,
-               "P_L_dot_plant": load_rate(P1d, P2d, pn)}
+               "P_L_dot_plant": load_rate(P1d, P2d, pn), "b_law": (b_plus, b_minus),
+               "b_plant": tuple(plant_b(P1, P2, v_p, x_p, z, pn, d) for d in (1.0, -1.0))}
     return Field(S, S_dot, names, sym, p, g, signals, ca.vertcat(xd4), S_dot_plant, pc)
