@@ -345,3 +345,17 @@ def test_iso6358_conductance_is_identifiable():
     assert res.values[0] == pytest.approx(truth.C, rel=0.01)
     assert res.lower[0] <= truth.C <= res.upper[0]
     assert res.params.flow_model == "iso6358"
+
+
+def test_the_bristle_node_scale_is_the_files_own_deflection():
+    """Issue 20 item 5: the z node was scaled by the thesis's 1e-2 m whatever the seal; now by
+    F_S/sigma0 of the start file (2e-4 m for a sigma0 = 1e5 N/m seal with F_S = 20 N)."""
+    from pathlib import Path
+
+    from pneucas.identify.fit import state_scale
+    from pneucas.params import load
+
+    small = load(Path(__file__).with_name("data") / "small_cylinder.toml")
+    assert state_scale(small)[5] == 20.0 / 1e5
+    assert state_scale(P)[5] == 38.5 / 4500.0
+    np.testing.assert_array_equal(state_scale(P)[:5], [1e-3, 1e5, 1e5, 0.1, 0.1])

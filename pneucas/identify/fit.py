@@ -54,7 +54,14 @@ FITTABLE = ("sigma0", "sigma1", "sigma2", "v_s", "F_S", "F_C", "C_d", "C", "b", 
             "V01", "V02", "alpha", "M")
 """Parameter fields :func:`identify` can fit (friction, valve, dead volumes, polytropic alpha, mass)."""
 
-_X_SCALE = np.array([1e-3, 1e5, 1e5, 0.1, 0.1, 1e-2])  # typical x_v, P1, P2, v_p, x_p, z
+
+
+def state_scale(start: Params) -> np.ndarray:
+    """Typical magnitudes of ``x_v, P1, P2, v_p, x_p, z`` that the shooting nodes are divided by:
+    1 mm, 100 kPa, 100 kPa, 0.1 m/s, 0.1 m, and the seal's own presliding deflection ``F_S/sigma0``
+    (m) for the bristle state (8.6e-3 m for the thesis's seal, 2e-4 m for sigma0 = 1e5 N/m; a fixed
+    1e-2 m left a stiff seal's z nodes 50x under-scaled)."""
+    return np.array([1e-3, 1e5, 1e5, 0.1, 0.1, start.F_S / start.sigma0])
 _COND_MAX = 1e7
 POSITION_FLOOR = 2e-5
 """m: stage-1 noise floor of the position channel (see :func:`identify`)."""
@@ -257,12 +264,12 @@ def _residuals(X, exp: Experiment, sigma: dict, relax=1.0):
                         for c in exp.channels])
 
 
-def _sensitivity(exps, sigmas, names, start, friction, k):
+def _sensitivity(exps, sigmas, names, start, friction, k, scale):
     """Function ``(s, x0_1, ..., x0_E) -> (r, J)`` of the single-shooting weighted residuals."""
     s = ca.MX.sym("s", len(names))
     x0s = [ca.MX.sym(f"x0_{i}", 6) for i in range(len(exps))]
     p = _param_vector(s, names, start)
-    r = ca.vertcat(*[_residuals(trajectory(friction, start.flow_model, e.dt, e.u, k, ca.diag(_X_SCALE) @ x0, p), e, sg)
+    r = ca.vertcat(*[_residuals(trajectory(friction, start.flow_model, e.dt, e.u, k, ca.diag(scale) @ x0, p), e, sg)
                      for e, sg, x0 in zip(exps, sigmas, x0s)])
     v = ca.vertcat(s, *x0s)
     return ca.Function("sensitivity", [s, *x0s], [r, ca.jacobian(r, v)])
@@ -339,8 +346,9 @@ def identify(experiments: list[Experiment], fit, start: Params | None = None, op
     theta0 = np.array([getattr(start, n) for n in names])
     n_fit = len(names)
 
-    sens = _sensitivity(experiments, sigmas, names, start, options.friction, k)
-    r0, J0 = sens(np.zeros(n_fit), *[g[0] / _X_SCALE for g in guesses])
+    scale = state_scale(start)
+    sens = _sensitivity(experiments, sigmas, names, start, options.friction, k, scale)
+    r0, J0 = sens(np.zeros(n_fit), *[g[0] / scale for g in guesses])
     _analyse(r0, J0, names, n_fit, "at the start")
 
     # -- the multiple-shooting NLP ------------------------------------------------------------
@@ -355,22 +363,22 @@ def identify(experiments: list[Experiment], fit, start: Params | None = None, op
         m, rest = divmod(n, k)
         node_idx = [j * k for j in range(m + 1)] + ([n] if rest else [])
         Sh = ca.MX.sym(f"S_{e.name}", 6, len(node_idx))
-        S = ca.diag(_X_SCALE) @ Sh
+        S = ca.diag(scale) @ Sh
         U = ca.DM(e.u[None, :])
         parts = [S[:, 0]]
         if m:
             seg = segment(options.friction, start.flow_model, e.dt, k).map(m)
             S_end, X = seg(S[:, :m], U[:, :m * k], ca.repmat(p, 1, m))
-            gaps.append(ca.vec((S_end - S[:, 1:m + 1]) / _X_SCALE))
+            gaps.append(ca.vec((S_end - S[:, 1:m + 1]) / scale))
             parts.append(X)
         if rest:
             S_end, X = segment(options.friction, start.flow_model, e.dt, rest)(S[:, m], U[:, m * k:n], p)
-            gaps.append((S_end - S[:, m + 1]) / _X_SCALE)
+            gaps.append((S_end - S[:, m + 1]) / scale)
             parts.append(X)
         res.append(_residuals(ca.horzcat(*parts), e, sg, relax[i_e]))
         n_res += len(e.channels) * (n + 1)
         w.append(ca.vec(Sh))
-        w0.append((guess[node_idx] / _X_SCALE).ravel())
+        w0.append((guess[node_idx] / scale).ravel())
         lo = np.tile([-np.inf, 1e-2, 1e-2, -np.inf, -np.inf, -np.inf], len(node_idx))  # pressures >= 1 kPa
         lbw.append(lo)
         ubw.append(np.full(lo.size, np.inf))
@@ -425,8 +433,8 @@ def identify(experiments: list[Experiment], fit, start: Params | None = None, op
     values = theta0 * np.exp(s_hat)
     corr = cov / np.outer(sd, sd)
     fitted = start.replace(**dict(zip(names, map(float, values))))
-    fits = tuple((simulate_held(start, e.u, e.dt, options.friction, x0 * _X_SCALE),
-                  simulate_held(fitted, e.u, e.dt, options.friction, x0 * _X_SCALE))
+    fits = tuple((simulate_held(start, e.u, e.dt, options.friction, x0 * scale),
+                  simulate_held(fitted, e.u, e.dt, options.friction, x0 * scale))
                  for e, x0 in zip(experiments, x0_hat))
     return IdentResult(fitted, start, names, values, values * np.exp(-_Z95 * sd), values * np.exp(_Z95 * sd), sd,
                        corr, cond, tuple(sigmas), s_r, status, True, iterations,
