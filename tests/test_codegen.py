@@ -463,8 +463,10 @@ def test_inlined_fmax_fmin_compare_quietly(tmp_path):
     assert lines[5] == "invalid=0"
 
 
-def test_reproduce_takes_a_backend_through_the_environment(monkeypatch):
+def test_reproduce_takes_a_backend_through_the_environment(monkeypatch, tmp_path):
     from pneucas.cli import _parser
+
+    monkeypatch.chdir(tmp_path)  # --out x is created where the command runs: never in the checkout
 
     args = _parser().parse_args(["reproduce", "--out", "x", "--backend", "compiled"])
     assert args.backend == "compiled"
