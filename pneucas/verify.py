@@ -13,6 +13,7 @@ enclosure) or ``undecided`` — sampling and IPOPT only propose counterexamples.
 from __future__ import annotations
 
 import math
+import textwrap
 import time
 from dataclasses import dataclass
 from fractions import Fraction
@@ -149,7 +150,8 @@ def _classic(controller, f, gains, params, st):
                        f"{text} <= 0: exact, every coefficient ({', '.join(names)}) is >= 0" if ok else
                        f"{text}: a negative gain makes it indefinite", ALL_STATES,
                        evidence={"certificate": {"kind": "exact sign of a diagonal quadratic form",
-                                                 "coefficients": {n: gains.values[n] for n in names}}})
+                                                 "coefficients": {n: gains.values[n] for n in names}}},
+                       statement=f"{text} <= 0 for every state")
     verdicts += _stability(f"{controller}: V' <= 0", what, identity, [form], vdot, st)
     return verdicts
 
@@ -175,10 +177,11 @@ def _stability(cid, what, identity: Verdict, forms: list, vdot, st) -> list:
         out.append(Verdict(cid + " (under assumption)", proven, "holds under assumption" if proven else "undecided",
                            "certificate" if proven else "undecided",
                            f"{what} {'<= 0' if proven else 'not proven <= 0'}: from {', '.join(parts.values())}",
-                           identity.domain if not forms else forms[-1].domain, identity.assumption, {"parts": parts}))
+                           identity.domain if not forms else forms[-1].domain, identity.assumption, {"parts": parts},
+                           f"{what} <= 0, from its parts, under the identity's assumption"))
     if proven and not identity.assumption:
         out.append(Verdict(cid, True, "holds", "certificate", f"{what} <= 0 from {', '.join(parts.values())}",
-                           forms[-1].domain, evidence={"parts": parts}))
+                           forms[-1].domain, evidence={"parts": parts}, statement=f"{what} <= 0, from its parts"))
         return out
     out.append(decide(Claim(cid, "V' <= 0 on the envelope, no assumption", vdot, ca.SX(0), kind="le",
                             correction="V' > 0 at the point (the friction-estimate error or the neglected term "
@@ -222,7 +225,8 @@ def _dabsmc(f, gains, models, env, st, config):
     eta = gains.values["eta"]
     verdicts.append(Verdict("(5.124)-eta", eta >= 0, "holds" if eta >= 0 else "does not hold", "certificate",
                             f"-eta |s| <= 0 for every s: eta = {eta!r} >= 0 (exact)" if eta >= 0 else "eta < 0",
-                            ALL_STATES, evidence={"certificate": {"kind": "exact sign of a gain", "eta": eta}}))
+                            ALL_STATES, evidence={"certificate": {"kind": "exact sign of a gain", "eta": eta}},
+                            statement="-eta |s| <= 0 for every s"))
     by_id = {v.id: v for v in verdicts}
     verdicts += _stability("dabsmc: V3' <= 0", "V3' = -e^T Q e - eta|s| - sigma terms", by_id["(5.128)*"],
                            [by_id["(5.130)"], by_id["(5.124)-eta"], signs], ours[3].derived, st)
@@ -293,20 +297,23 @@ def _q_claims(gains, params):
                 else "Q from the Hessian of the quadratic part of (5.124): off-diagonals are half the printed ones "
                      "(exact rational comparison at these gains)", "the given gains",
                 evidence={} if not differ else {"counterexample": {"entries": differ, "derived": [str(Qd[i][j]) for i, j in differ],
-                                                                   "printed": [str(Qp[i][j]) for i, j in differ]}}),
+                                                                   "printed": [str(Qp[i][j]) for i, j in differ]}},
+                statement="Q as printed (5.129) is -(1/2) the Hessian of the quadratic part of (5.124)"),
         Verdict("(5.130)-minors", minors_ok, "holds identically" if minors_ok else "does not hold",
                 "identity" if minors_ok else "counterexample",
                 "closed-form minors (sylvester.minors_derived) equal Q11, det Q[:2,:2], det Q of the derived Q "
                 "(exact rationals)" if minors_ok else "the closed-form minors differ from the determinants of Q"
                 + ("" if sym_ok else " (and Q is not symmetric)"), "the given gains",
-                evidence={"closed_form": [str(m) for m in md], "determinants": [str(m) for m in lead]}),
+                evidence={"closed_form": [str(m) for m in md], "determinants": [str(m) for m in lead]},
+                statement="the closed-form leading minors equal those of the derived Q"),
         Verdict("(5.130)", pd and sym_ok, "holds" if pd and sym_ok else "does not hold",
                 "certificate" if pd and sym_ok else "counterexample",
                 "Sylvester: every leading principal minor of the derived Q is > 0 (exact rationals from the float gains)"
                 if pd and sym_ok else "a leading principal minor of the derived Q is <= 0 (or Q is not symmetric): "
                 "Q is not positive definite", "the given gains",
                 evidence={"certificate" if pd else "counterexample": {"kind": "exact Sylvester minors",
-                                                                      "minors": [str(m) for m in lead]}}),
+                                                                      "minors": [str(m) for m in lead]}},
+                statement="the derived Q is positive definite: every leading principal minor > 0 (5.130)"),
     ]
     report = {"Q": [[_float(x, "Q") for x in row] for row in Qd], "Q_printed": [[_float(x, "Q_printed") for x in row] for row in Qp],
               "sylvester_minors": [_float(m, "sylvester_minors") for m in lead],
@@ -459,20 +466,47 @@ def _domain_text(domain, env) -> str:
     return ", ".join(f"{k} in [{v[0]:.6g}, {v[1]:.6g}]" for k, v in domain.items())
 
 
+_COLUMNS = (("claim", 16), ("statement [domain]; assumption", 62), ("verdict", 22), ("method", 14))
+"""The table's columns and their widths (120 characters with the separators)."""
+
+
+def _row(cells) -> list[str]:
+    """One table row: each cell (a string, or a list of paragraphs) wrapped within its column."""
+    wrapped = []
+    for cell, (_, width) in zip(cells, _COLUMNS):
+        paragraphs = cell if isinstance(cell, list) else [cell]
+        wrapped.append([line for p in paragraphs for line in textwrap.wrap(str(p), width, break_on_hyphens=False,
+                                                                            subsequent_indent="  ")] or [""])
+    wrapped[0] = textwrap.wrap(str(cells[0]), _COLUMNS[0][1], break_long_words=False, subsequent_indent="  ")
+    lines = []
+    for k in range(max(len(w) for w in wrapped)):
+        parts = [(w[k] if k < len(w) else "").ljust(width) for w, (_, width) in zip(wrapped, _COLUMNS)]
+        lines.append("  ".join(parts).rstrip())
+    return lines
+
+
 def summary(report: dict) -> str:
-    """The report as a table, one line per claim and law (what ``pneucas verify`` prints)."""
-    lines = [f"pneucas verify {report['controller']} ({report['gains']['label']}), compensation "
-             f"{report['compensation']}, " + ", ".join(f"{k} {v}" for k, v in report["configuration"].items())]
+    """The report as a table (what ``pneucas verify`` prints, 120 columns): a header with the
+    design, gains, configuration and envelope, then one row per claim and per law — its id, its
+    statement with the domain it is decided on and its assumption ("assuming ..."), verdict and
+    method, wrapped in their columns.  Details and evidence are in the JSON (``--json``)."""
     v = report["envelope_bounds"]["v_p"]
-    lines.append(f"  envelope: |v_p| <= {v['used'][1]:.6g} m/s ({v['source']}); v_valve = {v['value']:.6g} m/s from "
-                 f"{v['formula']}")
-    lines += [f"  note: {n}" for n in report["notes"]]
+    head = [f"pneucas verify {report['controller']} ({report['gains']['label']}), compensation "
+            f"{report['compensation']}, " + ", ".join(f"{k} {v}" for k, v in report["configuration"].items()),
+            f"envelope: |v_p| <= {v['used'][1]:.6g} m/s ({v['source']}); v_valve = {v['value']:.6g} m/s from "
+            f"{v['formula']}", *(f"note: {n}" for n in report["notes"])]
+    lines = [line for k, text in enumerate(head) for line in textwrap.wrap(text, 120, initial_indent="  " if k else "",
+                                                                          subsequent_indent="    ")]
+    lines += ["", *_row([name for name, _ in _COLUMNS]), "  ".join("-" * w for _, w in _COLUMNS)]
     for c in report["claims"]:
-        lines.append(f"  {c['id']:<42} {c['verdict']:<23} {c['method']:<14} {_domain_text(c['domain'], report['envelope'])}")
+        text = [f"{c['statement']} [{_domain_text(c['domain'], report['envelope'])}]"]
+        lines += _row([c["id"], text + ([f"assuming {c['assumption']}"] if c["assumption"] else []), c["verdict"],
+                       c["method"]])
     for law in report["laws"]:
-        lines.append(f"  law {law['id']:<38} {'matches' if law['matches'] else 'DIFFERS':<23} identity       {law['detail']}")
+        verdict = "matches" if law["matches"] else ("undecided" if law["method"] == "undecided" else "DIFFERS")
+        lines += _row([law["id"], f"law for {law['control']}: {law['detail']}", verdict, law["method"]])
     if "Q" in report:
-        lines.append(f"  Q (derived) minors {', '.join(f'{m:.6g}' for m in report['sylvester_minors'])}: "
+        lines.append(f"Q (derived) minors {', '.join(f'{m:.6g}' for m in report['sylvester_minors'])}: "
                      f"{'positive definite' if report['positive_definite'] else 'NOT positive definite'}")
-    lines.append(f"  ({report['elapsed_s']:.1f} s)")
+    lines.append(f"({report['elapsed_s']:.1f} s; the details and evidence of each claim: --json)")
     return "\n".join(lines)

@@ -1,6 +1,7 @@
 """The verifier decides soundly: exact identities, enclosing intervals, proven counterexamples."""
 
 import json
+import re
 import subprocess
 import sys
 from fractions import Fraction
@@ -22,7 +23,7 @@ from pneucas.lyapunov.laws import compare_terms, solve_affine
 from pneucas.lyapunov.sylvester import Q_derived, Q_printed, sylvester
 from pneucas.lyapunov.tape import Tape
 from pneucas.params import Params
-from pneucas.verify import VerifyError, verify
+from pneucas.verify import VerifyError, summary, verify
 
 P = Params.canonical()
 x, y = ca.SX.sym("x"), ca.SX.sym("y")
@@ -203,6 +204,40 @@ def test_Q_against_hand_derivation():
 @pytest.fixture(scope="module")
 def dabsmc_report():
     return verify("dabsmc", samples=500, starts=1)
+
+
+def _table_rows(text):
+    """The rows of ``summary``'s table: ``(id, statement cell, verdict, method)``, wrapped lines joined."""
+    lines = text.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("claim ")) + 2
+    rows = []
+    for line in lines[start:]:
+        if line.startswith("Q (derived)") or re.match(r"\(\d+\.\d s; ", line):  # the lines after the table
+            break
+        cells = [line[0:16], line[18:80], line[82:104], line[106:]]
+        if not line.startswith(" "):
+            rows.append([[c] for c in cells])
+        else:
+            for k, c in enumerate(cells):
+                rows[-1][k].append(c)
+    return [tuple("".join("".join(parts).split()) for parts in row) for row in rows]
+
+
+def test_the_human_output_is_a_table_of_statement_verdict_method_and_assumption(dabsmc_report):
+    text = summary(dabsmc_report)
+    assert max(len(line) for line in text.splitlines()) <= 120
+    header = next(line for line in text.splitlines() if line.startswith("claim "))
+    assert header.split() == ["claim", "statement", "[domain];", "assumption", "verdict", "method"]
+    rows = _table_rows(text)
+    claims, laws = dabsmc_report["claims"], dabsmc_report["laws"]
+    assert len(rows) == len(claims) + len(laws)
+    squash = lambda s: "".join(s.split())  # noqa: E731  (the table wraps at spaces and words)
+    for row, c in zip(rows, claims):
+        assert row[0] == squash(c["id"]) and row[2] == squash(c["verdict"]) and row[3] == c["method"], (row, c["id"])
+        assert row[1].startswith(squash(c["statement"])) and c["statement"], c["id"]
+        assert row[1].endswith(squash("assuming " + c["assumption"]) if c["assumption"] else "]"), c["id"]
+    for row, law in zip(rows[len(claims):], laws):
+        assert row[0] == squash(law["id"]) and row[2] == ("matches" if law["matches"] else "DIFFERS")
 
 
 def _methods_sound(r):

@@ -25,7 +25,7 @@ points, the interval enclosure decides.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -90,10 +90,12 @@ class Verdict:
     domain: object
     assumption: str = ""
     evidence: dict = field(default_factory=dict)
+    statement: str = ""  # what is claimed, in the thesis's notation
 
     def as_dict(self) -> dict:
-        return {"id": self.id, "holds": self.holds, "verdict": self.verdict, "method": self.method,
-                "domain": self.domain, "assumption": self.assumption, "detail": self.detail, **self.evidence}
+        return {"id": self.id, "statement": self.statement, "holds": self.holds, "verdict": self.verdict,
+                "method": self.method, "domain": self.domain, "assumption": self.assumption, "detail": self.detail,
+                **self.evidence}
 
 
 ALL_STATES = "all states (rational identity in the free symbols, at the given gains and parameters)"
@@ -107,12 +109,13 @@ def decide(claim: Claim, st: Setting) -> Verdict:
     """Decide ``claim`` in setting ``st`` (see module docstring); a claim whose expressions
     divide by a term that vanishes identically at these gains is ``undecided``, saying so."""
     try:
-        return _decide(claim, st)
+        return replace(_decide(claim, st), statement=claim.statement)
     except ZeroDivisionError:
         why = "the claim divides by a term that vanishes identically at these gains (e.g. a zero gain in a denominator)"
     except UnsupportedOp as exc:
         why = str(exc)
-    return Verdict(claim.id, False, "undecided", "undecided", why, ALL_STATES, claim.assumption)
+    return Verdict(claim.id, False, "undecided", "undecided", why, ALL_STATES, claim.assumption,
+                   statement=claim.statement)
 
 
 def _decide(claim: Claim, st: Setting) -> Verdict:

@@ -31,6 +31,9 @@ from .tape import Tape
 
 __all__ = ["floor_verdict", "margins", "floor_free_range", "b_verdict"]
 
+FLOOR = "every nozzle flux the law selects is above its floor (1 % of choked): b_hat = b"
+B_LAW = "the law's b (5.17) equals the plant's, each flow direction, where the floor is inactive"
+
 
 def _floor_gap(P, charging: bool, pn):
     gas = (pn.C_d, pn.T, pn.R, pn.r)
@@ -86,7 +89,7 @@ def _verdict(pvec: tuple, P_range: tuple) -> Verdict:
     held = all(e["envelope"]["method"] == "certificate" for e in evidence.values())
     if held:
         return Verdict("(5.17)-floor", True, "holds", "certificate", "every selected psi is above the law's floor: "
-                       "b_hat = b on the whole pressure range", {"P": [lo, hi]}, evidence=evidence)
+                       "b_hat = b on the whole pressure range", {"P": [lo, hi]}, evidence=evidence, statement=FLOOR)
     found = [e["envelope"]["counterexample"] for e in evidence.values() if "counterexample" in e["envelope"]]
     if found:
         evidence["counterexample"] = found[0]
@@ -97,7 +100,7 @@ def _verdict(pvec: tuple, P_range: tuple) -> Verdict:
                    + (f"; every selected psi is proven above the floor for P in [{inner_lo:.10g}, {inner_hi:.10g}] Pa "
                       f"(P_atm + {m_exhaust:g} to P_s - {m_charge:g}: the floor is active within "
                       f"{m['exhausting'][0]:.4g} Pa of P_atm and {m['charging'][0]:.4g} Pa of P_s)" if proven else ""),
-                   {"P": [lo, hi]}, evidence=evidence)
+                   {"P": [lo, hi]}, evidence=evidence, statement=FLOOR)
 
 
 def floor_verdict(params, box: dict) -> Verdict:
@@ -158,7 +161,7 @@ def b_verdict(f, st, params, box: dict) -> Verdict:
     domain = {"P1": [lo, hi], "P2": [lo, hi]}
     if not lo < hi:
         return Verdict("(5.18)-b", False, "undecided", "undecided", "the box leaves no pressure where the law's "
-                       "floor is inactive", domain)
+                       "floor is inactive", domain, statement=B_LAW)
     residual = ca.vertcat(*(a - b for a, b in zip(f.signals["b_law"], f.signals["b_plant"])))
     cuts = _floor_partition(params.vector(), lo, hi)
     if cuts is not None:
@@ -176,7 +179,8 @@ def b_verdict(f, st, params, box: dict) -> Verdict:
                            f": exact identity with the floor decided inactive on {len(grid)} boxes "
                            f"({len(pieces)} pressure pieces each); {res[0].describe()}", domain,
                            evidence={"pressure_pieces": len(pieces), "identity": {"points": res[0].points,
-                                                                               "error_probability_bound": max(r.bound for r in res)}})
+                                                                               "error_probability_bound": max(r.bound for r in res)}},
+                           statement=B_LAW)
     sub = type(st)(st.inputs, st.fixed, st.names, {**st.box, "P1": (lo, hi), "P2": (lo, hi)}, st.samples, st.starts,
                    st.seed)
     for j, part in enumerate(("A_v > 0", "A_v < 0")):
@@ -184,9 +188,9 @@ def b_verdict(f, st, params, box: dict) -> Verdict:
         if found is not None:
             return Verdict("(5.18)-b", False, "does not hold", "counterexample",
                            f"the law's b differs from the plant's for {part} where the floor is inactive", domain,
-                           evidence={"counterexample": found})
+                           evidence={"counterexample": found}, statement=B_LAW)
     return Verdict("(5.18)-b", False, "undecided", "undecided", "not an identity where the floor is decided "
-                   "inactive, and no proven counterexample", domain)
+                   "inactive, and no proven counterexample", domain, statement=B_LAW)
 
 
 def _names_of(st, i):

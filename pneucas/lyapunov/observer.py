@@ -31,6 +31,7 @@ from .check import Claim, Verdict
 __all__ = ["observer_claims", "OBSERVER_NAMES", "monotone_verdict", "monotone_verdict_uncached"]
 
 OBSERVER_NAMES = ("P", "P_hat", "x_p", "v_p", "u", "alpha")
+MONOTONE = "(P - P_hat)(m' - m_hat') <= 0 (Fig. 6.45): the mass flow m'(P) is non-increasing in P"
 
 
 def _flow(P, A_v, pn):
@@ -87,14 +88,16 @@ def monotone_verdict_uncached(pvec, P_range, A_range, budget) -> Verdict:
     domain = {"P": [lo_P, hi_P], "A_v": list(A_range)}
     if all(m == "certificate" for m in methods):
         return Verdict("(6.13)-monotone", True, "holds", "certificate",
-                       "dm'/dP <= 0 proven by branch and bound for charging and exhausting", domain, evidence=evidence)
+                       "dm'/dP <= 0 proven by branch and bound for charging and exhausting", domain, evidence=evidence,
+                       statement=MONOTONE)
     if "counterexample" in methods:
         return Verdict("(6.13)-monotone", False, "does not hold", "counterexample",
-                       "the mass flow increases with the chamber pressure somewhere", domain, evidence=evidence)
+                       "the mass flow increases with the chamber pressure somewhere", domain, evidence=evidence,
+                       statement=MONOTONE)
     gaps = [f"{(b['lo'][0] + b['hi'][0]) / 2:.10g} (width {b['hi'][0] - b['lo'][0]:.1e})"
             for e in evidence.values() for b in e.get("open_boxes_list", [])]
     return Verdict("(6.13)-monotone", False, "undecided", "undecided",
                    "dm'/dP <= 0 proven on all of [P_atm, P_s] except tiny intervals around the pressures (Pa) " + ", ".join(gaps)
                    + ": around the switching points of the nozzle (the clip of the pressure ratio at P_cr, where "
                    "dpsi/dq = 0, and q = 1, where dpsi/dq is unbounded) the enclosure of CasADi's fmin/fmax "
-                   "derivative divides by an undecided [0, 2]", domain, evidence=evidence)
+                   "derivative divides by an undecided [0, 2]", domain, evidence=evidence, statement=MONOTONE)
