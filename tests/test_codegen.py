@@ -36,18 +36,13 @@ from pneucas import Params
 from pneucas.codegen import build, generate, make_export, op_counts
 from pneucas.codegen import toolchain
 from pneucas.simulate import simulate_closed_loop, simulate_open_loop
+from compiler import needs_cc
 
 HERE = Path(__file__).parent
 STRICT = "-O2 -Werror"  # the Makefile adds -std=c99 -pedantic -Wall -Wextra
 CONTROLLERS = {"smc": "none", "cascade": "model", "backstepping": "model", "dabsmc": "adaptive"}
 TOL = 1e-12
 
-try:
-    toolchain.find_compiler()
-    HAVE_CC = shutil.which("make") is not None
-except toolchain.CompilerUnavailable:
-    HAVE_CC = False
-needs_cc = pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler and make")
 
 
 pytestmark = pytest.mark.usefixtures("private_cache")  # a compile cache of its own (conftest)

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import re
-import shutil
 import subprocess
 import xml.etree.ElementTree as ET
 import zipfile
@@ -29,16 +28,11 @@ from pneucas.codegen import build, generate, make_export, toolchain
 from pneucas.codegen.names import MAX_NAME, c_comment, check_name, export_files, md_fence
 from pneucas.gains import load_gains
 from pneucas.sensors import load_sensors
+from compiler import needs_cc
 
 ROOT = Path(__file__).resolve().parents[1]
 FAST = "-O0 -Werror"  # the Makefile adds -std=c99 -pedantic -Wall -Wextra
 
-try:
-    toolchain.find_compiler()
-    HAVE_CC = shutil.which("make") is not None
-except toolchain.CompilerUnavailable:
-    HAVE_CC = False
-needs_cc = pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler and make")
 
 pytestmark = pytest.mark.usefixtures("private_cache")
 

@@ -15,7 +15,6 @@
 from __future__ import annotations
 
 import math
-import shutil
 import subprocess
 
 import numpy as np
@@ -24,10 +23,10 @@ import pytest
 from pneucas import Params
 from pneucas.closedloop import build_closed_loop
 from pneucas.codegen import build, generate, make_export
-from pneucas.codegen import toolchain
 from pneucas.gains import SHIPPED_DIR, shipped
 from pneucas.sensors import IDEAL, SensorError, Sensors, fit_weights, load_sensors, noise_gain, shipped_sensors
 from pneucas.simulate import simulate_closed_loop
+from compiler import HAVE_CC
 
 P = Params.canonical()
 
@@ -164,11 +163,6 @@ def test_the_exported_step_takes_exactly_the_rigs_signals():
     assert {"P1_hat", "P2_hat", "x_m1", "u_pending1"} <= set(only.info["states"])
 
 
-try:
-    toolchain.find_compiler()
-    HAVE_CC = shutil.which("make") is not None
-except toolchain.CompilerUnavailable:
-    HAVE_CC = False
 
 
 @pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler and make")
