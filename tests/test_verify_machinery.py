@@ -38,7 +38,7 @@ from hypothesis import strategies as st
 from pneucas.gains import Gains, shipped
 from pneucas.lyapunov.bnb import prove_le
 from pneucas.lyapunov.check import Setting, Verdict
-from pneucas.lyapunov.exact import is_identity
+from pneucas.lyapunov.exact import identities, is_identity
 from pneucas.lyapunov.interval import Interval, evaluate
 from pneucas.lyapunov.tape import OPS, Tape
 from pneucas.params import Params
@@ -428,6 +428,41 @@ def test_expressions_the_oracle_separates_are_not_identities(a, b, u, v):
     except ZeroDivisionError:  # divides by zero at every random point: not called an identity
         return
     assert not res.zero, (a, b, u, v)
+
+
+@HYP
+@given(a=TREES, b=TREES, bx=boxes.filter(lambda b: abs(b[0]) < 10 and abs(b[1]) < 10),
+       by=boxes.filter(lambda b: abs(b[0]) < 10 and abs(b[1]) < 10))
+def test_an_identity_on_a_box_vanishes_on_the_box(a, b, bx, by):
+    """Soundness of the identity on a box (``OnBox``: operations decided by the enclosure take
+    their decided form): where it says zero, the oracle finds ``a - b = 0`` at the box's points."""
+    diff = _build(a, {"x": x, "y": y}) - _build(b, {"x": x, "y": y})
+    try:
+        res = identities(diff, [XY], {}, box={0: ([bx[0], by[0]], [bx[1], by[1]])})[0]
+    except ZeroDivisionError:
+        return
+    if not res.zero:
+        return
+    tape = Tape(ca.Function("d", [x, y], [diff]))
+    for u, v in _shared(bx, by):
+        try:
+            d = _true(tape, u, v)
+        except Undefined:
+            continue
+        assert d.a <= 0 <= d.b, (a, b, bx, by, u, v)
+
+
+def test_identities_on_boxes_use_what_the_box_decides():
+    on = {0: ([1.0, -1.0], [2.0, 1.0])}  # x in [1, 2]
+    assert identities(ca.fmax(x, 0.5) - x, [XY], {}, box=on)[0].zero
+    assert identities(ca.fabs(x) * ca.sign(x) - x, [XY], {}, box=on)[0].zero
+    assert identities(ca.if_else(x > 0, x, -x) - x, [XY], {}, box=on)[0].zero
+    assert not identities(ca.fmax(x, 0.5) - x, [XY], {}, box={0: ([0.0, -1.0], [2.0, 1.0])})[0].zero
+    assert not identities(ca.fmax(y, 0.5) - y, [XY], {}, box=on)[0].zero  # y in [-1, 1] is not decided
+    two = {0: (np.array([[1.0, 3.0], [0.0, 0.0]]), np.array([[2.0, 4.0], [1.0, 1.0]]))}  # x in [1, 2] or [3, 4]
+    assert identities(ca.fmax(x, 0.5) - x, [XY], {}, box=two)[0].zero
+    mixed = {0: (np.array([[1.0, -4.0], [0.0, 0.0]]), np.array([[2.0, -3.0], [1.0, 1.0]]))}  # decided, but not alike
+    assert not identities(ca.fmax(x, 0.5) - x, [XY], {}, box=mixed)[0].zero
 
 
 # -- branch and bound ---------------------------------------------------------------------------

@@ -1,5 +1,5 @@
-"""Ten unsound one-line changes to the verifier's machinery, each caught by its own tests
-(issue 21 item 7).
+"""Unsound one-line changes to the verifier's machinery, each caught by its own tests
+(issue 21 item 7: ten, and one for the identity on boxes added with (5.18)-b).
 
 Each :data:`UNSOUND` entry is a one-line source change to ``pneucas/lyapunov/`` or
 ``pneucas/verify.py`` that would certify a false claim: seven that the earlier tests
@@ -8,7 +8,7 @@ configuration (tiny pieces, a zero minor, a failing part of a composite).  The c
 applied in a fresh interpreter by an import hook (the file on disk is never touched), then the
 machinery tests named in ``caught_by`` (``tests/test_verify_machinery.py``) are run there and
 must *fail*.  The default run applies :data:`DEFAULT` (one per module) and a control run without
-a change, which must pass; ``-m slow`` applies all ten.
+a change, which must pass; ``-m slow`` applies all of them.
 """
 
 from __future__ import annotations
@@ -94,6 +94,10 @@ UNSOUND = [
     Unsound("a composite that ignores whether its parts are proven", "pneucas.verify",
             'proven = identity.holds and all(v.holds and v.method in ("certificate", "identity") for v in forms)',
             "proven = identity.holds", "composite"),
+    # and one for what this round added: an identity on boxes deciding an fmax that only some boxes decide
+    Unsound("a box identity deciding what some boxes decide", "pneucas.lyapunov.exact",
+            'x_wins = np.all(x[0] >= y[1]) if name == "fmax" else np.all(x[1] <= y[0])',
+            'x_wins = np.any(x[0] >= y[1]) if name == "fmax" else np.any(x[1] <= y[0])', "boxes_use_what"),
 ]
 
 DEFAULT = {"1/x not rounded outward", "atoms that ignore their arguments", "tiny pieces counted as proven",
@@ -106,7 +110,7 @@ def _run(module, old, new, select):
 
 
 def test_the_table():
-    assert len(UNSOUND) == 10 and len({u.name for u in UNSOUND}) == 10 and DEFAULT <= {u.name for u in UNSOUND}
+    assert len(UNSOUND) == 11 and len({u.name for u in UNSOUND}) == 11 and DEFAULT <= {u.name for u in UNSOUND}
     for u in UNSOUND:  # each is a one-line change of a line that is in the source once
         path = ROOT / (u.module.replace(".", "/") + ".py")
         assert path.read_text(encoding="utf-8").count(u.old) == 1, u.name

@@ -271,9 +271,11 @@ def identities(exprs: ca.SX, inputs: list, fixed: dict, k: int = 3, seed: int = 
                box: dict | None = None) -> list[IdentityResult]:
     """:func:`is_identity` for every entry of the column ``exprs``, from one replay per point.
 
-    ``box``: free input index -> ``(lo, hi)``, arrays of shape (entries, n_boxes): decide
-    identities on the union of those boxes, with the operations their enclosures decide alike in
-    their decided form (:class:`OnBox`)."""
+    ``box``: free input index -> ``(lo, hi)``, one bound per entry (arrays of shape (entries,
+    n_boxes) for several boxes): decide identities on the union of those boxes, with the
+    operations their enclosures decide alike in their decided form (:class:`OnBox`)."""
+    if box is not None:
+        box = {i: tuple(np.asarray(v, float).reshape(np.shape(v)[0], -1) for v in b) for i, b in box.items()}
     f = ca.Function("identity", inputs, [ca.densify(ca.vec(exprs))])
     tape = Tape(f)
     deg = Degree()
