@@ -47,6 +47,25 @@ BAD = [  # (id, files {name: text}, argv (OUT = the output), substring of the me
     ("verify-params-missing", {}, ["verify", "smc", "--params", "none.toml"], "none.toml"),
     ("verify-box-beyond-stroke", {"b.json": '{"x_p": [1.0, 2.0]}'},
      ["verify", "cascade", "--params", str(SMALL), "--box", "b.json"], "x_p"),
+    ("record-measured-without-sensors", {}, ["simulate", "--input", "sine", "--record", "measured"],
+     "--record measured needs --sensors"),
+    ("sensors-with-input-without-record", {}, ["simulate", "--input", "sine", "--sensors", "fast_rig"],
+     "add --record measured"),
+    ("substeps-zero", {}, ["simulate", "--controller", "smc", "--trajectory", "ramp", "--substeps", "0"],
+     "expected an integer from 1 to 64"),
+    ("params-A-and-A1", {"p.toml": "[cylinder]\nA = 9e-4\nA1 = 9e-4\n"},
+     ["simulate", "--input", "sine", "--params", "p.toml"], "cylinder.A: sets both areas"),
+    ("params-A1-alone", {"p.toml": "[cylinder]\nA1 = 9e-4\n"}, ["simulate", "--input", "sine", "--params", "p.toml"],
+     "A2"),
+    ("export-trajectory-missing", {}, ["export", "controller", "--controller", "smc", "--trajectory", "none.csv"],
+     "none.csv"),
+    ("export-substeps-zero", {}, ["export", "plant", "--substeps", "0"], "expected an integer from 1 to 64"),
+    ("tune-plant-missing", {"s.toml": 'controller = "smc"\nplant = "none.toml"\nreferences = ["ramp"]\n'
+                                      'horizon = 1.5\n[tune]\nlam = [10.0, 1000.0]\n'},
+     ["tune", "s.toml"], "none.toml"),
+    ("tune-bad-scale", {"s.toml": 'controller = "smc"\nreferences = ["ramp"]\nhorizon = 1.5\n'
+                                  '[tune]\nlam = {scale = [2.0, 0.5]}\n'},
+     ["tune", "s.toml"], "lam"),
 ]
 
 
@@ -57,7 +76,8 @@ def test_bad_input_one_line_exit_2_nothing_written(case, run_main, tmp_path, mon
     for name, text in files.items():
         _write(tmp_path, name, text)
     before = sorted(p.name for p in tmp_path.iterdir())
-    out = ["--json", "OUT.json"] if argv[0] == "verify" else ["--out", "OUT.csv"]
+    out = {"verify": ["--json", "OUT.json"], "export": ["--out", "OUT"], "tune": ["--out", "OUT.toml"]}.get(
+        argv[0], ["--out", "OUT.csv"])
     rc, stdout, err = run_main(argv + out)
     assert rc == 2 and message in _one_line(err), err
     assert sorted(p.name for p in tmp_path.iterdir()) == before
