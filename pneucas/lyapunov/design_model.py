@@ -116,11 +116,12 @@ def floor_free_range(params, box: dict) -> tuple[float, float]:
     return max(box["P"][0], params.P_atm + m["exhausting"][1]), min(box["P"][1], params.P_s - m["charging"][1])
 
 
-def _floor_partition(pvec, lo: float, hi: float, max_pieces: int = 4096) -> np.ndarray | None:
+@functools.cache
+def _floor_partition(pvec: tuple, lo: float, hi: float, max_pieces: int = 4096) -> np.ndarray | None:
     """Break points ``lo = t0 < t1 < ... = hi`` (Pa) such that on each piece the interval
     enclosure of both nozzle fluxes of one chamber pressure ``P`` — charging ``psi(P_s, P)`` and
     exhausting ``psi(P, P_atm)`` — lies above the law's floor (bisection; None past
-    ``max_pieces``)."""
+    ``max_pieces``; computed once per process and range)."""
     p, pn = symbolic()
     P = ca.SX.sym("P")
     gaps = ca.vertcat(_floor_gap(P, True, pn), _floor_gap(P, False, pn))
@@ -163,7 +164,7 @@ def b_verdict(f, st, params, box: dict) -> Verdict:
         return Verdict("(5.18)-b", False, "undecided", "undecided", "the box leaves no pressure where the law's "
                        "floor is inactive", domain, statement=B_LAW)
     residual = ca.vertcat(*(a - b for a, b in zip(f.signals["b_law"], f.signals["b_plant"])))
-    cuts = _floor_partition(params.vector(), lo, hi)
+    cuts = _floor_partition(tuple(params.vector()), lo, hi)
     if cuts is not None:
         pieces = list(zip(cuts[:-1], cuts[1:]))
         grid = [(u1, v1, u2, v2) for u1, v1 in pieces for u2, v2 in pieces]
