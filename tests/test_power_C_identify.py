@@ -1,0 +1,238 @@
+"""Test power of ``pneucas.identify`` (issue 21 item 8, group C): values the mutation run of
+``docs/mutation.md`` showed unchecked — the boundaries of the data checks, the row numbers of their
+messages, the quantization floor of the noise estimate, the MX path of the segment chain, the
+synthetic measurement's noise, the exact sample pattern of the ``steps`` design, the IPOPT
+callback's stopping rule, a fit of two experiments at once, and the data the report's figures plot.
+
+Every expected value is computed here by hand or by a second route (the step loop, the seeded
+generator, the documented formula), not read back from the code under test.
+"""
+
+from __future__ import annotations
+
+import math
+import types
+
+import casadi as ca
+import matplotlib
+import numpy as np
+import pytest
+from drawn_figures import figures_drawn
+
+from pneucas.identify import DataError, design, identify, load_experiment
+from pneucas.identify.data import Experiment, estimate_noise
+from pneucas.identify.experiments import measure
+from pneucas.identify.fit import _Progress
+from pneucas.identify.model import held_step, simulate_held, trajectory
+from pneucas.identify.report import _figure, _friction_figure, steady_friction
+from pneucas.params import Params
+
+matplotlib.use("Agg")
+
+P = Params.canonical()
+
+
+def _csv(path, t, x_p):
+    np.savetxt(path, np.column_stack([t, 0.5 + 0 * t, x_p]), delimiter=",", fmt="%.17g", header="t,u,x_p",
+               comments="")
+    return path
+
+
+# -- data checks: boundaries and the rows named --------------------------------------------------
+
+def test_t_not_increasing_names_its_row_and_both_times(tmp_path):
+    t = np.arange(30) / 1000.0
+    t[10] = 0.0085  # after t[9] = 0.009: header is row 1, t[0] row 2, so t[10] is row 12
+    with pytest.raises(DataError, match=r"t is not increasing at row 12 \(t = 0\.0085 after 0\.009\)$"):
+        load_experiment(_csv(tmp_path / "d.csv", t, 0 * t), P.L)
+
+
+@pytest.mark.parametrize("jitter, refused", [(1e-5, True), (1e-7, False)])
+def test_t_uniform_within_one_part_per_million_of_the_step(tmp_path, jitter, refused):
+    """The tolerance is 1e-6 dt (dt the mean step): one step 1e-5 dt longer than the others is
+    refused, naming it (t[20], row 22); one 1e-7 dt longer is read."""
+    dt = 1e-3
+    t = np.arange(40) * dt
+    t[20:] += jitter * dt
+    path = _csv(tmp_path / "d.csv", t, 0 * t)
+    if refused:
+        with pytest.raises(DataError, match=r"t is not uniform: step 0\.0010000\d* s at row 22, mean step"):
+            load_experiment(path, P.L)
+    else:
+        e = load_experiment(path, P.L)
+        assert e.dt == (t[-1] - t[0]) / 39 and e.steps == 39
+
+
+def test_the_stroke_boundary_itself_is_outside(tmp_path):
+    """|x_p| must stay *below* L/2: x_p = -L/2 is refused, the next float inside is read."""
+    t = np.arange(20) * 1e-3
+    x = np.zeros(20)
+    x[7] = -P.L / 2
+    with pytest.raises(DataError, match=r"row 9: x_p = -0\.25 m lies outside the stroke"):
+        load_experiment(_csv(tmp_path / "a.csv", t, x), P.L)
+    x[7] = np.nextafter(-P.L / 2, 0.0)
+    assert load_experiment(_csv(tmp_path / "b.csv", t, x), P.L).y["x_p"][7] == x[7]
+
+
+def test_noise_of_a_noiseless_staircase_is_the_quantization_step():
+    """A slow ramp read by a 1 um encoder: the third difference is 0 at most samples (median 0), so
+    the estimate is exactly the quantization floor q/sqrt(12)."""
+    q = 1e-6
+    y = q * np.floor(np.arange(5000) / 10.0)  # one count every 10 samples
+    assert estimate_noise(y) == pytest.approx(q / math.sqrt(12.0), rel=1e-12)
+    # the same staircase off the grid by q/3 is not quantized data: no floor from q, only the median
+    assert estimate_noise(y + q / 3) == pytest.approx(1e-9 * np.max(np.abs(y + q / 3)), rel=1e-12)
+
+
+# -- the model: the MX path of the segment chain ----------------------------------------------------
+
+def test_trajectory_of_a_symbolic_input_equals_the_numeric_one():
+    """``trajectory`` works on MX (the docstring's promise): a symbolic u of 23 samples chained in
+    segments of 5 (four and a remainder of 2), evaluated, is the numeric trajectory bit for bit."""
+    u = 1.1 * np.sin(np.arange(23) * 0.3)
+    U = ca.MX.sym("u", 1, 23)
+    X_sym = trajectory("lugre", "nozzle", 1e-3, U, 5, ca.DM(P.initial_state()), ca.DM(P.vector()))
+    X = np.asarray(ca.Function("f", [U], [X_sym])(u[None, :]))
+    step = held_step("lugre", "nozzle", 1e-3)
+    x, loop = P.initial_state(), [P.initial_state()]
+    for k in range(22):
+        x = np.asarray(step(x, u[k], P.vector())).ravel()
+        loop.append(x)
+    assert X.shape == (6, 23)
+    np.testing.assert_array_equal(X, np.array(loop).T)
+
+
+# -- experiments: the synthetic measurement and the steps pattern -----------------------------------
+
+def test_measure_is_the_simulation_plus_the_seeded_noise():
+    """x_p is the simulated position rounded to the encoder's 1 um, P1, P2 the simulated pressures
+    plus 300 Pa times the seeded generator's normal draws (P1's first, then P2's)."""
+    d = design("breakaway", duration=0.4)
+    e = measure(d, P, seed=7)
+    X = simulate_held(P, d.u, 1e-3)
+    draws = np.random.default_rng(7).standard_normal((2, X.shape[0]))
+    np.testing.assert_array_equal(e.y["P1"], X[:, 1] + 300.0 * draws[0])
+    np.testing.assert_array_equal(e.y["P2"], X[:, 2] + 300.0 * draws[1])
+    assert np.max(np.abs(e.y["x_p"] - X[:, 4])) <= 0.5e-6 + 1e-18
+    np.testing.assert_allclose(e.y["x_p"] / 1e-6, np.round(e.y["x_p"] / 1e-6), rtol=0, atol=1e-6)
+    assert e.dt == d.t[1] - d.t[0] and e.name == "breakaway"
+
+
+def test_steps_design_sample_by_sample():
+    """The canonical ``steps`` design written out by hand: for a in 0.8, 1.2, 2.0, 3.0 V,
+    +a, -a for 60 samples each, 300 at 0, -a, +a for 60 each, 300 at 0; then the closing 0."""
+    u = []
+    for a in (0.8, 1.2, 2.0, 3.0):
+        u += [a] * 60 + [-a] * 60 + [0.0] * 300 + [-a] * 60 + [a] * 60 + [0.0] * 300
+    d = design("steps")
+    np.testing.assert_array_equal(d.u, np.array(u + [0.0]))
+    np.testing.assert_allclose(d.t, np.arange(len(u) + 1) * 1e-3, rtol=0, atol=1e-15)
+
+
+# -- the fit: the callback's stopping rule and two experiments --------------------------------------
+
+def _arg(f, x, g, nx, ng):
+    """The nlpsol outputs (f, x, g, lam_x, lam_g, lam_p) as the iteration callback receives them."""
+    values = {"f": ca.DM(f), "x": ca.DM(x), "g": ca.DM(g), "lam_x": ca.DM.zeros(nx), "lam_g": ca.DM.zeros(ng)}
+    return [values.get(name, ca.DM(0, 0)) for name in ca.nlpsol_out()]
+
+
+def test_progress_stops_after_two_settled_iterations_boundary_included():
+    """Settled: parameters moved by <= 100 rtol in log and gaps <= 100 rtol (both boundaries count);
+    IPOPT is asked to stop at the second settled iteration in a row, not before."""
+    lines = []
+    cb = _Progress(3, 2, 2, ("F_C",), np.array([30.0]), lines.append)
+    cb.rtol = 1e-6
+    tol = 100 * cb.rtol
+    assert cb.eval(_arg(1.0, [0.0, 0, 0], [0.0, 0], 3, 2)) == [0]  # first iterate: nothing to compare
+    assert cb.eval(_arg(1.0, [0.0, 0, 0], [tol, -tol], 3, 2)) == [0] and cb.settled == 1  # gap at the limit
+    assert cb.eval(_arg(1.0, [0.5 * tol, 0, 0], [0.0, 0], 3, 2)) == [1] and cb.converged
+    cb2 = _Progress(3, 2, 2, ("F_C",), np.array([30.0]), lines.append)
+    cb2.rtol = 1e-6
+    cb2.eval(_arg(1.0, [0.0, 0, 0], [0.0, 0], 3, 2))
+    cb2.eval(_arg(1.0, [0.0, 0, 0], [0.0, 0], 3, 2))
+    assert cb2.eval(_arg(1.0, [0.0, 0, 0], [3 * tol, 0], 3, 2)) == [0] and cb2.settled == 0  # a gap resets
+    assert cb2.eval(_arg(1.0, [2 * tol, 0, 0], [0.0, 0], 3, 2)) == [0] and cb2.settled == 0  # a move resets
+    assert lines[0].startswith("iter   0  objective 1.000000e+00  max gap 0.0e+00  F_C=30  (")
+
+
+@pytest.fixture(scope="module")
+def two_experiments():
+    """F_C (truth 36 N) from two 0.5 s steps records of different noise, one started 40 mm out."""
+    truth = P.replace(F_C=36.0)
+    exps = [measure(design("steps", duration=0.5), truth, seed=11, name="a"),
+            measure(design("steps", duration=0.5), truth.replace(x_p0=0.04), seed=12, pressure_noise=600.0,
+                    name="b")]
+    return truth, exps, identify(exps, ["F_C"], P)
+
+
+def test_a_fit_of_two_experiments_starts_each_at_its_own_data(two_experiments):
+    """Each experiment gets its own first node: the fitted trajectories start at and follow their
+    own record (within a few noise levels), and each has its own noise estimate."""
+    truth, exps, res = two_experiments
+    assert res.values[0] == pytest.approx(36.0, rel=0.02)
+    assert len(res.fits) == 2 and len(res.noise) == 2
+    assert res.noise[1]["P1"] == pytest.approx(2 * res.noise[0]["P1"], rel=0.2)  # 600 Pa vs 300 Pa
+    for e, (X_start, X_fit), sg in zip(exps, res.fits, res.noise):
+        assert X_fit.shape == (e.t.size, 6)
+        assert abs(X_fit[0, 4] - e.y["x_p"][0]) < 5e-6
+        assert abs(X_fit[0, 1] - e.y["P1"][0]) < 5 * sg["P1"]
+        assert np.sqrt(np.mean((X_fit[:, 1] - e.y["P1"]) ** 2)) < 1.5 * sg["P1"]
+        np.testing.assert_array_equal(X_start[0], X_fit[0])  # both from the fitted first node
+    assert exps[1].y["x_p"][0] == pytest.approx(0.04, abs=1e-6)
+
+
+def test_intervals_are_symmetric_in_log_form(two_experiments):
+    """``theta exp(+-1.96 sd)``: lower * upper = theta^2 and upper/theta = exp(1.96 rel_sd)."""
+    _, _, res = two_experiments
+    np.testing.assert_allclose(res.lower * res.upper, res.values ** 2, rtol=1e-12)
+    np.testing.assert_allclose(res.upper / res.values, np.exp(1.959963984540054 * res.rel_sd), rtol=1e-12)
+    assert 0 < res.rel_sd[0] < 0.02
+
+
+# -- the report's figures: the data they plot -------------------------------------------------------
+
+def _inside(fig):
+    for ax in fig.axes:
+        box = ax.get_position()
+        assert 0 <= box.x0 < box.x1 <= 1 and 0 <= box.y0 < box.y1 <= 1
+
+
+def test_fit_figure_plots_mm_kpa_and_residuals_over_their_rms(tmp_path):
+    rng = np.random.default_rng(3)
+    n = 200
+    t = np.arange(n) * 1e-3
+    X_fit = np.zeros((n, 6))
+    X_fit[:, 4] = 0.01 * np.sin(5 * t)
+    X_fit[:, 1], X_fit[:, 2] = 3e5 + 1e4 * t, 2e5 - 1e4 * t
+    y = {"x_p": X_fit[:, 4] + 2e-6 * rng.standard_normal(n), "P1": X_fit[:, 1] + 300 * rng.standard_normal(n)}
+    e = Experiment("e.csv", t, 0 * t, y, 1e-3)
+    (fig,) = figures_drawn(_figure, e, 0.5 * X_fit, X_fit, tmp_path / "f.png")
+    _inside(fig)
+    ax_x, ax_p1, ax_p2, ax_r = fig.axes
+    measured, start, fitted = ax_x.get_lines()
+    np.testing.assert_array_equal(measured.get_ydata(), y["x_p"] * 1e3)  # mm
+    np.testing.assert_array_equal(fitted.get_ydata(), X_fit[:, 4] * 1e3)
+    np.testing.assert_array_equal(ax_p1.get_lines()[0].get_ydata(), y["P1"] * 1e-3)  # kPa
+    assert len(ax_p2.get_lines()) == 2  # P2 not measured: start and identified only
+    r_x, r_p = ax_r.get_lines()
+    for line, c, scale, unit in ((r_x, "x_p", 1e3, "mm"), (r_p, "P1", 1e-3, "kPa")):
+        r = y[c] - X_fit[:, {"x_p": 4, "P1": 1}[c]]
+        np.testing.assert_allclose(line.get_ydata(), r / np.std(r), rtol=1e-12)
+        assert line.get_label() == f"{c} ({np.std(r) * scale:.3g} {unit} RMS)"
+    assert [t.get_text() for t in ax_r.get_legend().get_texts()] == [r_x.get_label(), r_p.get_label()]
+    assert ax_x.get_legend() is not None
+
+
+def test_friction_map_spans_ten_stribeck_velocities_each_way(tmp_path):
+    fast = P.replace(v_s=0.05, F_C=20.0)
+    result = types.SimpleNamespace(start=P, params=fast)
+    (fig,) = figures_drawn(_friction_figure, result, tmp_path / "m.png")
+    _inside(fig)
+    start, identified = fig.axes[0].get_lines()
+    v = start.get_xdata()
+    assert v.size == 801 and v[0] == -0.5 and v[-1] == 0.5 and abs(v[400]) < 1e-15  # +-10 max(v_s)
+    np.testing.assert_allclose(start.get_ydata(), steady_friction(v, P), rtol=1e-15)
+    # a hand value: at v = v_s of the identified set, F_C + (F_S - F_C)/e + sigma2 v_s
+    k = int(np.argmin(np.abs(v - 0.05)))
+    assert identified.get_ydata()[k] == pytest.approx(20.0 + (38.5 - 20.0) / math.e + 89.86 * 0.05, rel=1e-9)

@@ -1,0 +1,204 @@
+"""Test power of ``pneucas.tuning`` (issue 21 item 8, group C): values the mutation run of
+``docs/mutation.md`` showed unchecked — the scenario multipliers field by field, the documented
+default weights, the IPOPT options checked one by one, the bounds relative to the start at their
+limits, and the horizon's whole number of steps.
+
+Expected values are computed here by hand from the spec's text and the parameter file.
+"""
+
+from __future__ import annotations
+
+import math
+import types
+from pathlib import Path
+
+import numpy as np
+import pytest
+from drawn_figures import figures_drawn
+
+from pneucas.gains import shipped
+from pneucas.params import Params
+from pneucas.tuning.engine import TuningResult
+from pneucas.tuning.report import TERMS, before_after_figure, metrics, parameter_draws, verdicts, write_report
+from pneucas.tuning.spec import FRICTION_FIELDS, SpecError, TuningSpec, load_spec
+
+P = Params.canonical()
+
+SPEC = """\
+controller = "backstepping"
+compensation = "model"
+base_gains = "hand"
+references = ["ramp"]
+horizon = {horizon}
+dt = {dt}
+[tune]
+{tune}
+{extra}
+"""
+
+
+def _spec(folder: Path, tune: str = "k1 = [5.0, 1000.0]", extra: str = "", horizon="0.3", dt="1e-3",
+          name: str = "spec.toml") -> Path:
+    path = folder / name
+    path.write_text(SPEC.format(tune=tune, extra=extra, horizon=horizon, dt=dt), encoding="utf-8")
+    return path
+
+
+# -- scenarios -------------------------------------------------------------------------------------
+
+def test_scenario_multipliers_field_by_field(tmp_path):
+    """``friction`` scales the five friction fields, any other key only its own field."""
+    extra = ("[[scenarios]]\nname = 'nominal'\n[[scenarios]]\nname = 'worn'\nfriction = 1.3\nM = 1.2\n"
+             "[[scenarios]]\nname = 'stiff'\nsigma0 = 2.0\n[[scenarios]]\nname = 'mass'\nM = 0.5\n")
+    spec = load_spec(_spec(tmp_path, extra=extra))
+    nominal, worn, stiff, mass = spec.plant_params()
+    assert nominal == P
+    for f in FRICTION_FIELDS:
+        assert getattr(worn, f) == getattr(P, f) * 1.3
+    assert worn.M == P.M * 1.2 and worn.replace(M=P.M, **{f: getattr(P, f) for f in FRICTION_FIELDS}) == P
+    assert stiff.sigma0 == 2.0 * P.sigma0 and stiff.replace(sigma0=P.sigma0) == P  # F_C etc. untouched
+    assert mass.M == 0.5 * P.M and mass.replace(M=P.M) == P
+    assert set(FRICTION_FIELDS) == {"sigma0", "sigma1", "sigma2", "F_S", "F_C"}
+
+
+def test_default_weights_are_the_documented_ones(tmp_path):
+    """No ``[weights]``: e = 1, u = du = 0, both for a loaded spec and a TuningSpec built in code."""
+    spec = load_spec(_spec(tmp_path))
+    assert spec.weights == {"e": 1.0, "u": 0.0, "du": 0.0}
+    built = TuningSpec("backstepping", shipped("backstepping", "hand"), {"k1": (5.0, 1000.0)})
+    assert built.weights == spec.weights and built.dt == 1e-3 and built.horizon == 8.0 and built.settle == 0.0
+
+
+# -- IPOPT options: each one checked -----------------------------------------------------------------
+
+@pytest.mark.parametrize("options, message", [
+    ("tol = 1e-6\nnosuch_option = 3", r"solver\.ipopt\.nosuch_option: IPOPT has no such option$"),
+    ("acceptable_iter = 3.5", r"solver\.ipopt\.acceptable_iter: IPOPT takes an integer, got 3\.5$"),
+    ("tol = 'small'", r"solver\.ipopt\.tol: IPOPT takes a real number, got 'small'$"),
+    ("tol = -1.0", r"solver\.ipopt\.tol: IPOPT rejects -1\.0"),
+])
+def test_every_ipopt_option_is_checked(tmp_path, options, message):
+    with pytest.raises(SpecError, match=message):
+        load_spec(_spec(tmp_path, extra=f"[solver.ipopt]\n{options}\n"))
+
+
+def test_valid_ipopt_options_are_kept(tmp_path):
+    spec = load_spec(_spec(tmp_path, extra="[solver.ipopt]\ntol = 1e-7\nacceptable_iter = 4\n"))
+    assert spec.ipopt == {"tol": 1e-7, "acceptable_iter": 4}
+
+
+# -- bounds at their limits ----------------------------------------------------------------------------
+
+def test_relative_bounds_may_start_at_either_end(tmp_path):
+    """``scale = [1, 4]`` and ``[0.25, 1]`` hold the start value on their boundary: accepted,
+    the bounds are ``lo g0 .. hi g0`` exactly; ``[1, 1]`` is empty and refused."""
+    g0 = shipped("backstepping", "hand").values["k1"]
+    spec = load_spec(_spec(tmp_path, tune="k1 = {scale = [1.0, 4.0]}\nk2 = {scale = [0.25, 1.0]}"))
+    assert spec.bounds["k1"] == (g0, 4.0 * g0)
+    assert spec.bounds["k2"] == (0.25 * shipped("backstepping", "hand").values["k2"],
+                                 shipped("backstepping", "hand").values["k2"])
+    with pytest.raises(SpecError, match=r"tune\.k1\.scale: must satisfy lo <= 1 <= hi, lo < hi"):
+        load_spec(_spec(tmp_path, tune="k1 = {scale = [1.0, 1.0]}", name="b.toml"))
+
+
+def test_absolute_bounds_may_hold_the_start_on_their_boundary(tmp_path):
+    g0 = shipped("backstepping", "hand").values["k1"]
+    spec = load_spec(_spec(tmp_path, tune=f"k1 = [{g0!r}, {2 * g0!r}]"))
+    assert spec.bounds["k1"] == (g0, 2 * g0)
+    spec = load_spec(_spec(tmp_path, tune=f"k1 = [{g0 / 2!r}, {g0!r}]", name="b.toml"))
+    assert spec.bounds["k1"] == (g0 / 2, g0)
+
+
+# -- the horizon -------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("horizon, dt, ok", [("0.3", "1e-3", True), ("0.3", "2e-3", True), ("0.3", "7e-3", False),
+                                             ("0.301", "2e-3", False), ("0.25", "0.5e-3", True)])
+def test_horizon_must_be_a_whole_number_of_steps(tmp_path, horizon, dt, ok):
+    path = _spec(tmp_path, horizon=horizon, dt=dt)
+    if ok:
+        spec = load_spec(path)
+        assert round(spec.horizon / spec.dt) * spec.dt == pytest.approx(spec.horizon, rel=1e-12)
+    else:
+        with pytest.raises(SpecError, match=rf"horizon: {float(horizon)!r} s is not a whole number of steps dt = {float(dt)!r} s"):
+            load_spec(path)
+
+
+# -- the report: metrics, draws, the markdown table ------------------------------------------------
+
+def _run(t, e, u):
+    return types.SimpleNamespace(t=np.asarray(t, float), e=np.asarray(e, float), u=np.asarray(u, float))
+
+
+def test_metrics_by_hand():
+    """t = 0, 0.5, ..., 2 s: the errors from t = 1 s on (that sample included) are 3, -4, 0 mm, so
+    RMS e = sqrt(25/3) mm and max |e| = 4 mm; three of five samples at |u| >= u_max (1 - 1e-9)."""
+    r = _run([0.0, 0.5, 1.0, 1.5, 2.0], [9.0, 9.0, 3e-3, -4e-3, 0.0], [0.0, 5.0, -5.0, 5.0 * (1 - 5e-10), 1.0])
+    m = metrics(r, 5.0)
+    du = [5.0, -10.0, 10.0 - 2.5e-9, 1.0 - 5.0 * (1 - 5e-10)]
+    assert m["rms_e_mm"] == pytest.approx(math.sqrt(25.0 / 3.0), rel=1e-12)
+    assert m["max_e_mm"] == pytest.approx(4.0, rel=1e-12)
+    assert m["rms_u_V"] == pytest.approx(math.sqrt((25 + 25 + 25 * (1 - 5e-10) ** 2 + 1) / 5), rel=1e-12)
+    assert m["rms_du_Vps"] == pytest.approx(math.sqrt(sum((d / 0.5) ** 2 for d in du) / 4), rel=1e-12)
+    assert m["mean_abs_du_V"] == pytest.approx(sum(abs(d) for d in du) / 4, rel=1e-12)
+    assert m["sat_pct"] == pytest.approx(60.0, rel=1e-12)
+    # a run of 1 s or less is judged on all its samples
+    short = metrics(_run([0.0, 0.5, 1.0], [3e-3, -4e-3, 0.0], [0.0, 0.0, 0.0]), 5.0)
+    assert short["rms_e_mm"] == pytest.approx(math.sqrt(25.0 / 3.0), rel=1e-12) and short["sat_pct"] == 0.0
+
+
+def test_parameter_draws_are_the_seeded_uniforms():
+    rng = np.random.default_rng(5)
+    m, f = rng.uniform(0.8, 1.2, 4), rng.uniform(0.7, 1.3, 4)
+    draws = parameter_draws(4, seed=5)
+    for p, mi, fi in zip(draws, m, f):
+        assert p.M == P.M * mi
+        for k in FRICTION_FIELDS:
+            assert getattr(p, k) == getattr(P, k) * fi
+        assert p.replace(M=P.M, **{k: getattr(P, k) for k in FRICTION_FIELDS}) == P
+
+
+def test_verdicts_name_every_term_lost_and_to_whom():
+    terms = {k: 1.0 for k in TERMS}
+    rows = [{"case": "c", "held_out": True, "set": "start", **terms},
+            {"case": "c", "held_out": True, "set": "tuned", **terms, "rms_e_mm": 2.0, "sat_pct": 3.0},
+            {"case": "d", "held_out": True, "set": "start", **terms, "sat_pct": 0.0},
+            {"case": "d", "held_out": True, "set": "tuned", **terms, "sat_pct": 0.0},
+            {"case": "e", "held_out": False, "set": "tuned", **terms, "rms_e_mm": 9.0}]
+    assert verdicts(rows) == ["- c: tuned LOSES on RMS e [mm] 2 vs start (1); at +-u_max [%] 3 vs start (1)",
+                              "- d: tuned is the best set on every term"]
+
+
+def test_report_header_and_cost_ratio(tmp_path):
+    spec = load_spec(_spec(tmp_path))
+    result = TuningResult(spec.base, "Solve_Succeeded", True, 3, 2.0, 1.0, 4.0, 3.0, 1.5)
+    rows = [{"case": "ramp, nominal plant (tuned on)", "held_out": False, "set": "tuned", **{k: 1.25 for k in TERMS}}]
+    write_report(tmp_path / "r.md", spec, result, rows)
+    lines = (tmp_path / "r.md").read_text().splitlines()
+    assert "- exact-plant cost: start 4.000000e+00, final 3.000000e+00 (lower by 25 %, ratio 0.75)" in lines
+    assert ("| case | gain set | RMS e [mm] | max \\|e\\| [mm] | RMS u [V] | RMS du/dt [V/s] | "
+            "mean \\|du\\| per step [V] | at +-u_max [%] |") in lines
+    assert "|---|---|---|---|---|---|---|---|" in lines
+    assert "| ramp, nominal plant (tuned on) | tuned | 1.25 | 1.25 | 1.25 | 1.25 | 1.25 | 1.25 |" in lines
+
+
+def test_before_after_figure_one_panel_per_reference(tmp_path):
+    """Shipped references first (ramp tuned on, dsine held out), then the spec's file; the start
+    set's line is its position error in mm, the x label on the last panel only."""
+    from pneucas.simulate import simulate_closed_loop
+
+    (tmp_path / "wave.toml").write_text('kind = "sine"\namplitude = 0.05\n', encoding="utf-8")
+    path = _spec(tmp_path)
+    path.write_text(path.read_text().replace('["ramp"]', '["ramp", "wave.toml"]'), encoding="utf-8")
+    spec = load_spec(path)
+    sets = {"start": spec.base, "tuned": spec.base.replace(k1=2 * spec.base.values["k1"])}
+    (fig,) = figures_drawn(before_after_figure, spec, sets, tmp_path / "f.png", duration=0.3)
+    assert (tmp_path / "f.png").stat().st_size > 1000
+    axes = fig.axes
+    assert len(axes) == 3 and tuple(fig.get_size_inches()) == (8.0, 9.0)
+    for ax, (ref, tag) in zip(axes, [("ramp", "tuned on"), ("dsine", "held out"), ("wave", "tuned on")]):
+        assert ax.get_title().startswith(f"backstepping, {ref} ({tag}), friction lugre")
+        assert [ln.get_label() for ln in ax.get_lines()] == ["start", "tuned"]
+    assert [ax.get_xlabel() for ax in axes] == ["", "", "t [s]"]
+    res = simulate_closed_loop("backstepping", "ramp", spec.base, P, "lugre", "model", "none", 0.3, 1e-3,
+                               controller_params=P, backend="vm")
+    np.testing.assert_allclose(axes[0].get_lines()[0].get_ydata(), res.e * 1e3, rtol=1e-9, atol=1e-9)
