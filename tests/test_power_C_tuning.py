@@ -1,24 +1,30 @@
 """Test power of ``pneucas.tuning`` (issue 21 item 8, group C): values the mutation run of
 ``docs/mutation.md`` showed unchecked — the scenario multipliers field by field, the documented
 default weights, the IPOPT options checked one by one, the bounds relative to the start at their
-limits, and the horizon's whole number of steps.
+limits, the horizon's whole number of steps, the report's metrics, verdicts, table and figure, the
+per-run cost, and the IPOPT callback's feasibility limit.
 
-Expected values are computed here by hand from the spec's text and the parameter file.
+Expected values are computed here by hand (from the spec's text, the parameter file, the seeded
+generator) or by a second route (the closed loop simulated on the VM).
 """
 
 from __future__ import annotations
 
 import math
+import threading
 import types
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 import pytest
 from drawn_figures import figures_drawn
 
 from pneucas.gains import shipped
 from pneucas.params import Params
-from pneucas.tuning.engine import TuningResult
+from pneucas.simulate import simulate_closed_loop
+from pneucas.tuning.compiled import cost_of
+from pneucas.tuning.engine import TuningResult, _Progress
 from pneucas.tuning.report import TERMS, before_after_figure, metrics, parameter_draws, verdicts, write_report
 from pneucas.tuning.spec import FRICTION_FIELDS, SpecError, TuningSpec, load_spec
 
@@ -184,8 +190,6 @@ def test_report_header_and_cost_ratio(tmp_path):
 def test_before_after_figure_one_panel_per_reference(tmp_path):
     """Shipped references first (ramp tuned on, dsine held out), then the spec's file; the start
     set's line is its position error in mm, the x label on the last panel only."""
-    from pneucas.simulate import simulate_closed_loop
-
     (tmp_path / "wave.toml").write_text('kind = "sine"\namplitude = 0.05\n', encoding="utf-8")
     path = _spec(tmp_path)
     path.write_text(path.read_text().replace('["ramp"]', '["ramp", "wave.toml"]'), encoding="utf-8")
@@ -202,3 +206,33 @@ def test_before_after_figure_one_panel_per_reference(tmp_path):
     res = simulate_closed_loop("backstepping", "ramp", spec.base, P, "lugre", "model", "none", 0.3, 1e-3,
                                controller_params=P, backend="vm")
     np.testing.assert_allclose(axes[0].get_lines()[0].get_ydata(), res.e * 1e3, rtol=1e-9, atol=1e-9)
+
+
+# -- the per-run cost and the IPOPT callback -----------------------------------------------------
+
+def test_cost_of_by_hand():
+    """e = 1, 2, 3; u = 0, 1, 3; dt = 0.5 s; w = (1, 2, 3): 14/3 + 2 * 10/3 + 3 * (2^2 + 4^2)/2 = 41 1/3."""
+    J = cost_of(ca.DM([[1.0, 2.0, 3.0]]), ca.DM([[0.0, 1.0, 3.0]]), [1.0, 2.0, 3.0], 0.5, 3)
+    assert float(J) == pytest.approx(14 / 3 + 20 / 3 + 30.0, rel=1e-15)
+
+
+def _iterate(cb, x, f_log):
+    values = {"f": ca.DM(f_log), "x": ca.DM(x), "lam_x": ca.DM.zeros(len(x))}
+    return cb.eval([values.get(name, ca.DM(0, 0)) for name in ca.nlpsol_out()])
+
+
+def test_tuning_callback_keeps_iterates_within_1e7_of_the_margin():
+    """An iterate counts as feasible while its violation max(margin - c(x), 0) is <= 1e-7 (the
+    limit included); its cost is exp(f) times the start cost; the best is the least such cost."""
+    x = ca.MX.sym("x", 2)
+    c = ca.Function("c", [x], [x[0]])
+    lines = []
+    cb = _Progress(2, c, 4.0, 1e-7, lines.append, threading.Event(), None)
+    assert _iterate(cb, [0.0, 1.0], math.log(0.5)) == [0]  # violation exactly 1e-7: kept
+    assert _iterate(cb, [-1e-9, 2.0], math.log(0.25)) == [0]  # 1.01e-7: not kept
+    assert _iterate(cb, [-0.5, 3.0], math.log(0.1)) == [0]  # 0.5: not kept
+    assert _iterate(cb, [1.0, 4.0], math.log(0.75)) == [0]  # feasible, not the best
+    assert [k for k, _, _ in cb.iterates] == [0, 3]
+    assert cb.best[1] == pytest.approx(2.0, rel=1e-15) and cb.best[0].tolist() == [0.0, 1.0]
+    assert [h[2] for h in cb.history] == [1e-7, pytest.approx(1.01e-7, rel=1e-12), 0.5 + 1e-7, 0.0]
+    assert lines[0].startswith("iter   0  cost 2.000000e+00  constraint violation 1.0e-07  elapsed")
