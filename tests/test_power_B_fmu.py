@@ -11,6 +11,8 @@
 
 from __future__ import annotations
 
+import ctypes
+import math
 import shutil
 import subprocess
 import xml.etree.ElementTree as ET
@@ -20,7 +22,7 @@ import pytest
 
 fmpy = pytest.importorskip("fmpy", reason="FMU tests need the 'fmu' extra: pip install 'pneucas[fmu]'")
 from fmpy import extract, read_model_description  # noqa: E402
-from fmpy.fmi2 import FMU2Slave, fmi2LastSuccessfulTime  # noqa: E402
+from fmpy.fmi2 import FMU2Model, FMU2Slave, fmi2LastSuccessfulTime  # noqa: E402
 
 from pneucas import Params  # noqa: E402
 from pneucas.codegen import make_export  # noqa: E402
@@ -245,3 +247,39 @@ def test_model_identifier_and_platform_folder():
     import platform as pf
     if pf.system() == "Linux":
         assert (folder, suffix) == (f"linux{64 if pf.architecture()[0] == '64bit' else 32}", ".so")
+
+
+def test_value_references_end_at_the_last_slot(plant_fmu, tmp_path):
+    """The last slot of r is der(z) (a variable); one past it is unknown to both GetReal and SetReal."""
+    fmu, vr = _slave(plant_fmu, tmp_path / "x")
+    last = max(vr.values())
+    assert last == vr["der(z)"]
+    fmu.getReal([last])
+    with pytest.raises(Exception, match="fmi2GetReal failed"):
+        fmu.getReal([last + 1])
+    with pytest.raises(Exception, match="fmi2SetReal failed"):
+        fmu.setReal([last + 1], [0.0])
+    fmu.freeInstance()
+
+
+def test_model_exchange_derivatives_of_a_non_finite_state_are_an_error(plant_fmu, tmp_path, capfd):
+    """A solver that hands the FMU a NaN bristle state (the last state) gets an error naming the
+    first non-finite derivative, not NaN derivatives with status OK."""
+    md = read_model_description(str(plant_fmu))
+    fmu = FMU2Model(guid=md.guid, unzipDirectory=extract(str(plant_fmu), tmp_path), modelIdentifier="pB",
+                    instanceName="me")
+    fmu.instantiate(loggingOn=True)
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    fmu.enterContinuousTimeMode()
+    x = (ctypes.c_double * 6)(*fmu.getReal(list(range(6))))
+    dx = (ctypes.c_double * 6)()
+    fmu.getDerivatives(dx, 6)
+    assert all(map(math.isfinite, dx))
+    x[5] = float("nan")
+    fmu.setContinuousStates(x, 6)
+    with pytest.raises(Exception, match="fmi2GetDerivatives failed"):
+        fmu.getDerivatives(dx, 6)
+    assert "became non-finite at t = 0 s" in capfd.readouterr().out
+    fmu.freeInstance()

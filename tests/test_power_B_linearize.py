@@ -182,3 +182,16 @@ def test_closed_loop_system_takes_a_gain_set():
     sys, X0 = closed_loop_system("smc", gains=g, compensation="model")
     res = simulate_closed_loop("smc", "ramp", g, compensation="model", duration=0.1)
     np.testing.assert_array_equal(_replay(sys, X0, 100).outputs[sys.output_labels.index("u")], res["u"])
+
+
+def test_natural_frequency_defaults_to_the_centre_at_the_initial_pressure():
+    """``omega_n`` in rad/s at ``x_p = 0``, ``P1 = P1_0`` by hand: ``sqrt(r (A1^2 P1/V1 + A2^2 P2/V2) / M)``."""
+    from pneucas.linearize import natural_frequency
+
+    for p in (P, SMALL):
+        P1 = p.P1_0
+        P2 = p.P_atm + p.A1 / p.A2 * (P1 - p.P_atm)
+        V1, V2 = p.V01 + p.A1 * p.L / 2, p.V02 + p.A2 * p.L / 2
+        w = math.sqrt(p.r * (p.A1 ** 2 * P1 / V1 + p.A2 ** 2 * P2 / V2) / p.M)
+        assert natural_frequency(p) == pytest.approx(w, rel=1e-12)
+        assert pneumatic_stiffness(p) == pytest.approx(w ** 2 * p.M, rel=1e-12)
