@@ -25,6 +25,8 @@ checks that these tests fail on each.
 from __future__ import annotations
 
 import math
+import os
+import tempfile
 from fractions import Fraction
 from itertools import product
 
@@ -32,7 +34,7 @@ import casadi as ca
 import mpmath
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, configuration, given, settings
 from hypothesis import strategies as st
 
 from pneucas.gains import Gains, shipped
@@ -43,6 +45,10 @@ from pneucas.lyapunov.interval import Interval, evaluate
 from pneucas.lyapunov.tape import OPS, Tape
 from pneucas.params import Params
 from pneucas.verify import _q_claims, _stability, verify
+
+# hypothesis keeps a cache of the tests' constants (and, on a failure, a patch) in its home
+# directory, by default .hypothesis/ in the working directory: keep the checkout clean
+configuration.set_hypothesis_home_dir(os.path.join(tempfile.gettempdir(), "pneucas-hypothesis"))
 
 P = Params.canonical()
 HYP = settings(max_examples=120, deadline=None, database=None, derandomize=True,

@@ -7,7 +7,7 @@ Each :data:`UNSOUND` entry is a one-line source change to ``pneucas/lyapunov/`` 
 configuration (tiny pieces, a zero minor, a failing part of a composite).  The change is
 applied in a fresh interpreter by an import hook (the file on disk is never touched), then the
 machinery tests named in ``caught_by`` (``tests/test_verify_machinery.py``) are run there and
-must *fail*.  The default run applies :data:`DEFAULT` (one per module) and a control run without
+must *fail*.  The default run applies :data:`DEFAULT` (two) and a control run without
 a change, which must pass; ``-m slow`` applies all of them.
 """
 
@@ -100,8 +100,7 @@ UNSOUND = [
             'x_wins = np.any(x[0] >= y[1]) if name == "fmax" else np.any(x[1] <= y[0])', "boxes_use_what"),
 ]
 
-DEFAULT = {"1/x not rounded outward", "atoms that ignore their arguments", "tiny pieces counted as proven",
-           "a composite that ignores whether its parts are proven"}
+DEFAULT = {"1/x not rounded outward", "a composite that ignores whether its parts are proven"}
 
 
 def _run(module, old, new, select):
