@@ -331,3 +331,77 @@ def test_progress_line():
     assert _progress_line(opened, rec) == "open/sine: P 200..400 kPa (2.0 s sim, 2 fig, 1.0 s draw)"
     static = Job(RUNS["flowmap"])
     assert _progress_line(static, rec) == "flowmap: drawn (2.0 s sim, 1.0 s draw)"
+
+
+def _closed_jobs():
+    runs = ("smc/ramp/comp", "dabsmc-s2/ramp/comp", "dabsmc-obs/ramp/comp")
+    jobs = [Job(RUNS[r], "thesis", "ideal", gain_set(RUNS[r], "thesis")[0]) for r in runs]
+    jobs.append(Job(RUNS["smc/ramp/comp"], "tuned", "ideal", gain_set(RUNS["smc/ramp/comp"], "tuned")[0]))
+    metrics = {"rms_e_mm": 1.5, "max_e_mm": 3.0, "rms_e_after1s_mm": 0.75, "max_e_after1s_mm": 2.0, "sat_pct": 0.5}
+    records = {j.key: {"status": "ok", "metrics": dict(metrics)} for j in jobs}
+    records[jobs[1].key]["status"] = "failed: P2 became -1 at t = 2 s"
+    return jobs, records
+
+
+def test_summary_rows_fill_each_column_by_its_rule():
+    jobs, records = _closed_jobs()
+    jobs.insert(0, Job(RUNS["open/sine"]))  # not a row
+    rows = tables.summary_rows(jobs, records, 4.0)
+    assert [(r["run"], r["gain_set"]) for r in rows] == [("smc/ramp/comp", "thesis"), ("dabsmc-s2/ramp/comp", "thesis"),
+                                                         ("dabsmc-obs/ramp/comp", "thesis"), ("smc/ramp/comp", "tuned")]
+    smc, s2, obs, _ = rows
+    assert (smc["stage"], s2["stage"], obs["stage"]) == ("", 2, 3)  # a stage only for DAB-SMC
+    assert (smc["observer_alpha"], obs["observer_alpha"]) == ("", 1.4)  # alpha only with the observer
+    assert (smc["fhat_dot"], s2["fhat_dot"]) == ("", "exact")  # fhat_dot only for adaptive compensation
+    assert s2["status"] == "failed: P2 became -1 at t = 2 s" and smc["duration_s"] == 4.0
+    assert smc["rms_e_after1s_mm"] == 0.75 and math.isnan(smc["ss_e_0.1_mm"])  # not in the record: NaN
+    assert set(smc) == set(tables.SUMMARY_COLUMNS)
+
+
+def test_pivot_cells():
+    rows = [_row("smc/ramp/comp", rms_e_after1s_mm=0.5, max_e_after1s_mm=1.25),
+            _row("cascade/ramp/comp", status="failed: x", rms_e_after1s_mm=1.0, max_e_after1s_mm=1.0)]
+    L = tables._pivot(rows, "thesis", "ideal")
+    assert len(L) == 2 + 6 and L[1] == "|---|---|" + "---|" * 8
+    comp = next(line for line in L if line.startswith("| ramp | friction, friction compensation |"))
+    cells = comp.split(" | ")[2:]
+    assert cells[0] == "0.5 (1.25)" and cells[1] == "failed" and cells[2] == "–"
+    assert L[2].startswith("| ramp | no friction |") and L[-1].startswith("| dsine | friction, friction compensation |")
+
+
+def test_markdown_headings_say_which_runs_the_figures_show():
+    jobs, records = _closed_jobs()
+    rows = tables.summary_rows(jobs, records, 4.0)
+    L = tables.markdown(rows, jobs, records, Params.canonical(), [], {}, 4.0, {"ideal": "the thesis's ideal feedback"})
+    heads = [line for line in L if line.startswith("## Closed loop")]
+    assert heads == ["## Closed loop, thesis gain sets, ideal feedback — the figures show these runs",
+                     "## Closed loop, tuned gain sets, ideal feedback"]
+    assert "- dabsmc-s2/ramp/comp: failed: P2 became -1 at t = 2 s" in L
+    assert "- sensors **ideal**: the thesis's ideal feedback" in L
+    assert not any(line.startswith("## Open-loop") or line.startswith("## Pressure observer") for line in L)
+
+
+def _open_record(P_min, P_max, v_end):
+    f = {"P_min_kPa": P_min, "P_max_kPa": P_max, "x_p_min_mm": -1.0, "x_p_max_mm": 2.0, "v_p_max": 0.25,
+         "F_f_max": 30.0, "deadband_intervals": 3, "v_p_end_deadband": v_end, "F_f_end_deadband": 12.5,
+         "v_p_max_in_deadband": 0.01, "F_f_final": 4.0}
+    return {"status": "ok", "metrics": f}
+
+
+def test_open_loop_findings_are_judged_against_the_thesis_text():
+    """Pressures within 200-400 kPa (inclusive), motion stopped if |v_p| < 1e-3 m/s at the ends."""
+    job = Job(RUNS["open/dsine"])
+    L = tables._open_loop([job], {job.key: _open_record(200.0, 400.0, 9.99e-4)}, 20.0)
+    assert "| dsine | 200.0 .. 400.0 | -1.00 .. 2.00 | 0.250 | 30.0 | 3 | 1.0e-03 | 12.5 | 4.00 |" in L
+    verdict = next(line for line in L if line.startswith("- dsine:"))
+    assert "(within 200-400 kPa)" in verdict and "the motion stops in the deadband" in verdict
+    assert "4.00 N at t = 20 s" in verdict
+    L = tables._open_loop([job], {job.key: _open_record(199.5, 400.0, 1e-3)}, 20.0)
+    verdict = next(line for line in L if line.startswith("- dsine:"))
+    assert "(not within 200-400 kPa)" in verdict and "does not stop" in verdict
+    L = tables._open_loop([job], {job.key: _open_record(200.0, 400.5, 0.0)}, 20.0)
+    assert "(not within 200-400 kPa)" in next(line for line in L if line.startswith("- dsine:"))
+    failed = {job.key: {"status": "failed: P1 became -1", "metrics": {}}}
+    L = tables._open_loop([job], failed, 20.0)
+    assert "| dsine | failed: P1 became -1 | | | | | | | |" in L and not any(x.startswith("- dsine") for x in L)
+    assert tables._open_loop([], {}, 20.0) == []
