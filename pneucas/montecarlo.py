@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._memory import check_fits
 from ._optional import require
 from ._pool import fork_context, worker_pool
 from ._toml import finite_real, read_toml
@@ -46,11 +47,19 @@ from .gains import load_gains
 from .params import ParameterError, Params, load
 
 __all__ = ["MonteCarloSpec", "SpecError", "load_spec", "make_draws", "run", "write_results", "executor_for",
-           "check_scheduler", "CONNECT_TIMEOUT"]
+           "check_scheduler", "CONNECT_TIMEOUT", "BYTES_PER_DRAW"]
 
 _KEYS = {"controller", "trajectory", "friction", "compensation", "observer", "duration", "dt", "gains", "params",
          "draws", "seed", "distributions"}
 _KINDS = ("uniform", "normal")
+
+
+BYTES_PER_DRAW = 4e3
+"""Memory per draw, bytes, for the size check of :func:`load_spec` (:func:`pneucas._memory.check_fits`):
+measured 2.0 kB for the draws themselves (a ``Params`` each, tracemalloc over 20 000 draws) and
+2.6 kB peak for a whole run on a thread pool (5000 draws); the rest is the pickled copy of a
+chunk on its way to a process pool's worker.  1e9 draws need 4 TB and are refused at once (they
+ended in a MemoryError)."""
 
 
 class SpecError(ValueError):
@@ -85,6 +94,7 @@ def load_spec(path: str | Path) -> MonteCarloSpec:
         raise SpecError(f"{where('draws')}: expected a positive integer, got {draws!r}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise SpecError(f"{where('seed')}: expected a non-negative integer, got {seed!r}")
+    check_fits(where("draws"), draws, BYTES_PER_DRAW, "draws", SpecError)
     folder = path.parent
     try:
         base = load(folder / data["params"]) if "params" in data else Params.canonical()

@@ -28,7 +28,7 @@ def _noise(text: str) -> dict:
 
 
 def run_identify(args) -> None:
-    from ..identify.data import load_experiment
+    from ..identify.data import check_size, load_experiment
     from ..identify.fit import FitError, Options, _check_names, identify
     from ..identify.report import write_report
     from ..params import save
@@ -39,6 +39,7 @@ def run_identify(args) -> None:
     start = load_params(args.params)
     names = _check_names(_names(args.fit), start)
     options = Options(segment=args.segment, noise=_noise(args.noise) if args.noise else {}, max_iter=args.max_iter)
+    check_size(args.data)
     experiments = [load_experiment(path, start.L) for path in args.data]
     print(f"identifying {', '.join(names)} from {len(experiments)} experiment(s), "
           f"{sum(e.steps for e in experiments)} samples, flow model {start.flow_model}", flush=True)

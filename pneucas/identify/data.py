@@ -23,7 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Experiment", "DataError", "load_experiment", "REQUIRED", "OPTIONAL", "CHANNELS", "estimate_noise"]
+__all__ = ["Experiment", "DataError", "load_experiment", "REQUIRED", "OPTIONAL", "CHANNELS", "estimate_noise",
+           "BYTES_PER_SAMPLE", "check_samples", "check_size"]
 
 REQUIRED = ("t", "u", "x_p")
 OPTIONAL = ("P1", "P2", "v_p")
@@ -32,8 +33,42 @@ CHANNELS = ("x_p", "P1", "P2", "v_p")
 STATE_INDEX = {"x_p": 4, "P1": 1, "P2": 2, "v_p": 3}
 
 
+BYTES_PER_SAMPLE = 16e3
+"""Memory per sample of an identification, bytes (the multiple-shooting NLP, its derivatives and
+IPOPT's factorization grow with the samples): peak RSS of ``pneucas identify`` on records of
+x_p, P1, P2 rose 11.9 kB per sample fitting two parameters and 15.4 kB fitting six (5000 and
+20000 rows); rounded up.  The size check (:func:`check_samples`) compares it with the memory
+budget of :func:`pneucas._memory.budget` (issue 21: 1 000 000 rows took 5.7 GB without a memory
+limit and ended in ``std::bad_alloc`` under one)."""
+
+
 class DataError(ValueError):
     """A data file is unusable; one line naming the file, the column and the row."""
+
+
+def check_samples(n: int) -> None:
+    """Refuse (:class:`DataError`, one line) an identification of ``n`` samples in all that
+    would not fit in memory (:data:`BYTES_PER_SAMPLE`)."""
+    from .._memory import check_fits
+
+    check_fits("identify", n, BYTES_PER_SAMPLE, "samples", DataError)
+
+
+def check_size(paths) -> None:
+    """:func:`check_samples` on the data rows of the files ``paths`` (the lines after the header,
+    counted without parsing, so before anything large is read); a file that cannot be read is
+    left to :func:`load_experiment` to report."""
+    n = 0
+    for path in paths:
+        lines, last = 0, b"\n"
+        try:
+            with open(path, "rb") as f:
+                for chunk in iter(lambda: f.read(1 << 20), b""):
+                    lines, last = lines + chunk.count(b"\n"), chunk[-1:]
+        except OSError:
+            continue
+        n += max(lines + (last != b"\n") - 1, 0)  # a last line without its newline; less the header
+    check_samples(n)
 
 
 @dataclass(frozen=True)

@@ -88,9 +88,21 @@ class ExperimentDesign:
         return self.x_max / (self.stroke / 2)
 
 
+def _check_length(steps: float, dt: float) -> None:
+    """Refuse, before the sequence is built, more steps than a run may have
+    (:data:`pneucas.simulate.MAX_STEPS`): the design is simulated here for its stroke use, and
+    ``simulate --input`` and ``identify`` replay it (``--dt 1e-6`` ended in a MemoryError)."""
+    from ..simulate import MAX_STEPS
+
+    if not steps <= MAX_STEPS + 0.5:  # as simulate.step_count (and inf, dt = 1e-320)
+        raise ExperimentError(f"dt: {dt!r} s gives {steps:.6g} steps, more than the limit of {MAX_STEPS} steps "
+                              "per run; raise --dt or shorten --duration")
+
+
 def _plateaus(levels, durations, dt, duration):
     if duration is not None:  # the same sequence, every plateau shortened or stretched alike
         durations = np.asarray(durations) * duration / sum(durations)
+    _check_length(sum(durations) / dt, dt)
     edges = np.round(np.cumsum(np.r_[0.0, durations]) / dt).astype(int)  # exactly sum(durations)/dt samples
     return np.repeat(np.asarray(levels, float), np.diff(edges))
 
@@ -139,6 +151,7 @@ def _signal(name: str, p: Params, dt: float, duration: float | None) -> np.ndarr
         u = _plateaus(levels, durs, dt, duration)
     elif name == "chirp":
         T = 8.0 if duration is None else duration
+        _check_length(T / dt, dt)
         t = np.arange(int(round(T / dt))) * dt
         f0, f1 = 1.0, 12.0
         u = _carried(p, 1.5, k["stroke"] / k["flow"]) * np.sin(2 * np.pi * (f0 * t + (f1 - f0) * t**2 / (2 * T)))

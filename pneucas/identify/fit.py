@@ -45,7 +45,7 @@ import numpy as np
 from .. import friction as fr
 from .._ipopt import IterationCallback
 from ..params import Params
-from .data import STATE_INDEX, Experiment, estimate_noise
+from .data import STATE_INDEX, Experiment, check_samples, estimate_noise
 from .model import segment, simulate_held, trajectory
 
 __all__ = ["identify", "IdentifyError", "FitError", "IdentResult", "FITTABLE", "Options"]
@@ -331,6 +331,8 @@ def identify(experiments: list[Experiment], fit, start: Params | None = None, op
     ------
     IdentifyError
         Unknown, unfittable or undetermined parameter (a ``ValueError``: bad input).
+    DataError
+        More samples than fit in memory (:func:`.data.check_samples`).
     FitError
         IPOPT did not converge, or a sensitivity is not finite (a ``RuntimeError``).
     """
@@ -339,6 +341,7 @@ def identify(experiments: list[Experiment], fit, start: Params | None = None, op
     names = _check_names(fit, start)
     if not experiments:
         raise IdentifyError("no experiment given")
+    check_samples(sum(e.t.size for e in experiments))
     t_wall, t_cpu = time.perf_counter(), time.process_time()
     k = options.segment
     sigmas = [{c: float(options.noise.get(c, estimate_noise(e.y[c]))) for c in e.channels} for e in experiments]
