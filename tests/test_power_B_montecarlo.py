@@ -41,6 +41,7 @@ def _spec(tmp_path, body, name="mc.toml"):
     ("draws = 1\nseed = 1\n[distributions]\nM = { normal = 0.3333333333333334 }\n", "normal width must be in [0, 0.333)"),
     ("draws = 1\nseed = 1\n[distributions]\nM = { normal = 0.1, uniform = 0.1 }\n", "expected { uniform = W }"),
     ("draws = 1\nseed = 1\n[distributions]\nM = { gamma = 0.1 }\n", "expected { uniform = W }"),
+    ("draws = 1\nseed = 1\n[distributions]\nM = {}\n", "expected { uniform = W }"),
     ("draws = 1\nseed = 1\n[distributions]\nM = 0.1\n", "expected { uniform = W }"),
     ("draws = 1\nseed = 1\ndistributions = 3\n", "distributions: expected a table"),
     ("draws = 1\nseed = 1\n[distributions]\nM = { uniform = nan }\n", "distributions.M.uniform: must be finite"),

@@ -405,3 +405,64 @@ def test_open_loop_findings_are_judged_against_the_thesis_text():
     L = tables._open_loop([job], failed, 20.0)
     assert "| dsine | failed: P1 became -1 | | | | | | | |" in L and not any(x.startswith("- dsine") for x in L)
     assert tables._open_loop([], {}, 20.0) == []
+
+
+def _png_size(path):
+    head = path.read_bytes()[:24]
+    assert head[:8] == b"\x89PNG\r\n\x1a\n"
+    return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+
+
+def test_draw_picks_the_figure_of_its_panels(tmp_path):
+    """At 90 dpi with fixed margins: n panels are 8 in x (2.3 n + 0.6) in, a failed run's message
+    8 x 3 in (``plotting``), so the pixel size of each PNG says which was drawn."""
+    from pneucas.reproduce.figures import draw
+    from pneucas.reproduce.matrix import Figure
+
+    n = 65
+    t = np.arange(n) * DT
+    cols = {c: np.linspace(0.0, 1e-3, n) for c in ("u", "x_p", "v_p", "x_d", "e")}
+    res = SimResult(t, tuple(cols), np.column_stack(list(cols.values())))
+    P = Params.canonical()
+    draw(Figure("9.1", "open/sine", "open_motion", "a"), res, tmp_path, P)
+    assert _png_size(tmp_path / "fig9_1.png") == (720, round(90 * (2.3 * 3 + 0.6)))
+    draw(Figure("9.2", "smc/ramp/comp", "tracking", "b"), res, tmp_path, P, label="thesis")
+    assert _png_size(tmp_path / "fig9_2.png") == (720, round(90 * (2.3 * 3 + 0.6)))
+    draw(Figure("9.3", "smc/ramp/comp", "tracking", "c"), None, tmp_path, P, error="P2 became -1", label="thesis")
+    assert _png_size(tmp_path / "fig9_3.png") == (720, 270)
+
+
+def test_plateaus_of_a_whole_20_s_ramp_run_by_hand():
+    """e is a different constant on each plateau's last 0.5 s (and 5 mm elsewhere): each
+    ss_e is that constant, the largest is ss_e_max."""
+    n = 20 * 64 + 1
+    t = np.arange(n) * DT
+    e = np.full(n, 5e-3)
+    levels = {0.1: 1e-4, 0.05: 3e-4, 0.025: 2e-4, 0.0125: 4e-4, 0.0: 0.5e-4}  # plateau x_d -> e, m
+    for (start, end, x_d) in ((2, 4, 0.1), (6, 8, 0.05), (10, 12, 0.025), (14, 16, 0.0125), (18, 20, 0.0)):
+        e[(t >= end - 0.5) & (t <= end)] = -levels[x_d]
+    res = _closed(e, np.zeros(n), {"trajectory": "ramp"})
+    m = run_metrics(res)
+    for x_d, v in levels.items():
+        assert m[f"ss_e_{x_d:g}_mm"] == pytest.approx(v * 1e3, rel=1e-12), x_d
+    assert m["ss_e_max_mm"] == pytest.approx(0.4, rel=1e-12)
+
+
+def test_run_group_times_and_the_unmatched_pattern_message(tmp_path):
+    import time
+
+    from pneucas.reproduce import reproduce
+    from pneucas.reproduce.matrix import FIGURES
+    from pneucas.reproduce.run import _run_group
+
+    fig = next(f for f in FIGURES if f.run == "flowmap")
+    t0 = time.perf_counter()
+    (rec,) = _run_group([Job(RUNS["flowmap"], figures=(fig,))], str(tmp_path), Params.canonical(), 1.0, False)
+    wall = time.perf_counter() - t0
+    assert rec["key"] == ("flowmap", "", "") and rec["status"] == "ok" and rec["metrics"] == {}
+    assert 0.0 <= rec["sim_s"] <= rec["fig_s"] <= wall  # nothing to simulate; drawing took the time
+    assert (tmp_path / fig.filename).exists()
+    with pytest.raises(ValueError) as info:
+        reproduce(tmp_path / "x", only=["nope/*"])
+    assert str(info.value) == f"only: no run matches nope/*; run ids are e.g. {', '.join(list(RUNS)[:4])}"
+    assert not (tmp_path / "x").exists()
