@@ -466,3 +466,21 @@ def test_run_group_times_and_the_unmatched_pattern_message(tmp_path):
         reproduce(tmp_path / "x", only=["nope/*"])
     assert str(info.value) == f"only: no run matches nope/*; run ids are e.g. {', '.join(list(RUNS)[:4])}"
     assert not (tmp_path / "x").exists()
+
+
+def test_derived_thesis_stages_equal_the_shipped_stage_files(tmp_path, monkeypatch):
+    """Without the stage files (an install that lacks them: the lookup folder is empty) stages 1
+    and 2 are derived from the thesis set (Gamma1..3 = eta = 0, measured acceleration), and the
+    derivation gives exactly the shipped files' gains and options."""
+    import pneucas.reproduce.matrix as matrix
+
+    runs = {1: RUNS["dabsmc-s1/ramp/nofric"], 2: RUNS["dabsmc-s2/ramp/comp"]}
+    shipped_sets = {s: gain_set(r, "thesis")[0] for s, r in runs.items()}
+    monkeypatch.setattr(matrix, "SHIPPED_DIR", tmp_path)
+    for s, r in runs.items():
+        g, note = gain_set(r, "thesis")
+        assert note == f"derived from dabsmc_thesis.toml (no dabsmc_thesis_stage{s}.toml)"
+        assert g.values == shipped_sets[s].values and g.options == shipped_sets[s].options
+        assert [g.values[k] for k in ("Gamma1", "Gamma2", "Gamma3", "eta")] == [0.0] * 4
+        assert g.label.startswith(f"thesis Table 6.3, stage {s} (")
+    assert gain_set(runs[1], "hand") == (None, "dabsmc_hand_stage1.toml not shipped")  # hand sets are not derived
