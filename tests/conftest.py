@@ -16,6 +16,19 @@ from pathlib import Path
 
 import pytest
 
+try:  # hypothesis (dev extra) writes nothing into the checkout: no example database (the tests fix
+    # their examples), its caches in the temporary folder
+    import tempfile
+
+    from hypothesis import settings as _hypothesis_settings
+    from hypothesis.configuration import set_hypothesis_home_dir
+
+    set_hypothesis_home_dir(Path(tempfile.gettempdir()) / "pneucas-hypothesis")
+    _hypothesis_settings.register_profile("pneucas", database=None)
+    _hypothesis_settings.load_profile("pneucas")
+except ImportError:  # pragma: no cover - the dev extra installs it
+    pass
+
 FIELD_SECTIONS = "cylinder, end_stop, friction, gas, initial, supply, valve"
 
 
