@@ -213,6 +213,21 @@ def test_small_fit_recovers_and_covers(small_fit):
             assert getattr(res.params, name) == getattr(P, name)
 
 
+def test_each_stage_stops_at_its_second_settled_iterate(small_fit):
+    """The stopping rule re-applied to the recorded iterates: stage 1 (x_p weighted as if its noise
+    were 20 um) ends once two iterates in a row moved every parameter by <= 100 x 1e-4 in log and
+    left every continuity gap <= 100 x 1e-4; stage 2 (the true weights) the same at 100 x 1e-6."""
+    _, _, res, lines = small_fit
+    stage = [int(line.split()[1]) for line in lines]
+    assert len(res.history) == len(lines) and stage == sorted(stage) and set(stage) == {1, 2}
+    for s, tol in ((1, 1e-2), (2, 1e-4)):
+        hist = [h for h, st in zip(res.history, stage) if st == s]
+        settled = [bool(np.max(np.abs(np.log(b[3] / a[3]))) <= tol and b[2] <= tol) for a, b in zip(hist, hist[1:])]
+        pairs = [i for i in range(len(settled) - 1) if settled[i] and settled[i + 1]]
+        assert pairs == [len(settled) - 2], (s, settled)  # the first settled pair is the last two iterates
+    assert res.status == "Converged (objective and parameters settled)"
+
+
 def test_report_files(small_fit, tmp_path):
     _, exps, res, _ = small_fit
     md = write_report(tmp_path, res, exps).read_text()
