@@ -123,3 +123,19 @@ def test_ideal_means_exact_signals_every_step():
     for fields in (dict(position_resolution=1e-6), dict(position_noise=1e-9), dict(pressure_noise=1.0),
                    dict(sample_time=2e-3), dict(delay=1), dict(velocity="regression"), dict(acceleration="observer")):
         assert not Sensors(**fields).ideal, fields
+
+
+def test_structure_separates_exactly_the_rigs_whose_functions_differ():
+    """The window length shapes the Functions only when a fit uses it; noise levels and the seed
+    never do (they are data), whether a channel is noisy does."""
+    def same(a, b):
+        return Sensors(**a).structure(1e-3) == Sensors(**b).structure(1e-3)
+
+    assert same(dict(velocity_window=5), dict(velocity_window=7))
+    assert not same(dict(velocity="regression", velocity_window=5), dict(velocity="regression", velocity_window=7))
+    assert not same(dict(velocity="regression", fit_degree=2, acceleration="regression", velocity_window=5),
+                    dict(velocity="regression", fit_degree=2, acceleration="regression", velocity_window=7))
+    assert same(dict(position_noise=1e-6, seed=1), dict(position_noise=3e-6, seed=2))
+    assert not same(dict(position_noise=1e-6), dict())
+    assert not same(dict(sample_time=2e-3), dict(sample_time=3e-3))
+    assert same(dict(sample_time=1e-3), dict())  # K = 1 either way
