@@ -133,20 +133,22 @@ def _replay(sys, X0, n):
 
 def test_closed_loop_system_with_the_pressure_observer_its_default_alpha_and_a_controller_model():
     """The options a default run leaves out: observer (alpha from the gain set, else 1.4 as in
-    ``simulate``), a controller model other than the plant, and the system's name."""
+    ``simulate``), a controller model other than the plant, and the system's name.  DAB-SMC
+    stage 3: its observer moves within 0.3 s (an SMC's stays at its start in the deadband)."""
     from pneucas.interop import closed_loop_system
 
     heavy = P.replace(M=1.5 * P.M)
-    sys, X0 = closed_loop_system("smc", compensation="model", observer="pressure", controller_params=heavy,
+    sys, X0 = closed_loop_system("dabsmc", compensation="adaptive", observer="pressure", controller_params=heavy,
                                  name="mine")
     assert sys.name == "mine"
-    res = simulate_closed_loop("smc", "ramp", compensation="model", observer="pressure", controller_params=heavy,
-                               duration=0.2)
-    resp = _replay(sys, X0, 200)
+    res = simulate_closed_loop("dabsmc", "ramp", compensation="adaptive", observer="pressure", controller_params=heavy,
+                               duration=0.3)
+    resp = _replay(sys, X0, 300)
     for name in ("x_p", "u", "P1_hat"):
         np.testing.assert_array_equal(resp.outputs[sys.output_labels.index(name)], res[name], err_msg=name)
+    assert np.ptp(res["P1_hat"]) > 1e3  # Pa: the observer did move, so its alpha mattered
     # and the controller model matters: with the plant as model the run differs
-    plain = simulate_closed_loop("smc", "ramp", compensation="model", observer="pressure", duration=0.2)
+    plain = simulate_closed_loop("dabsmc", "ramp", compensation="adaptive", observer="pressure", duration=0.3)
     assert np.abs(plain["u"] - res["u"]).max() > 1e-3  # V
 
 
