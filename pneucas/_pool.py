@@ -11,16 +11,22 @@ with an exception, cancels what has not started and terminates the workers::
         for fut in cf.as_completed(futures):
             ...
 
-Ctrl-C while the workers are forked.  A SIGINT's ``KeyboardInterrupt`` is raised in whatever
-Python code the main thread runs next; during ``os.fork`` that is an at-fork handler (logging's
-lock release, in the parent and in the child), where Python prints "Exception ignored" and
-drops it: the parent ran on as if never interrupted (``reproduce`` to its end, the Ctrl-C
-lost), and a child hit before its initializer died.  So the workers are forked inside
-:func:`worker_pool`, eagerly, under a SIGINT handler that only records the signal; the
-children inherit that handler until their initializer ignores SIGINT, and the parent, with its
-own handler back, raises the recorded ``KeyboardInterrupt`` as soon as the forks are done.
-With the ``spawn`` start method (no ``fork`` on the platform) a worker is a new interpreter and
-a SIGINT during its start-up still reaches it.
+Ctrl-C while the pool starts.  Two ways a SIGINT was lost, ``reproduce`` running on:
+
+- its ``KeyboardInterrupt`` is raised in whatever Python code the main thread runs next;
+  during ``os.fork`` that is an at-fork handler (logging's lock release, in the parent and in
+  the child), where Python prints "Exception ignored" and drops it;
+- 5 of 67 runs interrupted 60..100 ms after ``reproduce``'s first line (with the first
+  remedy alone) hung with no message; their stack dumps show the main thread waiting in
+  ``as_completed``, the manager and feeder threads idle: a SIGINT that one of the pool's helper
+  threads receives only sets CPython's flag, and the main thread, blocked in a lock without a
+  timeout, never runs the handler.
+
+So :func:`worker_pool` starts the pool (forks the workers, starts the helper threads) at once,
+with SIGINT blocked in the main thread (threads created then inherit the mask: the helpers
+never receive it) and a handler that only records it; forked workers inherit both until their
+initializer ignores SIGINT and unblocks it.  Then the parent's handler is back, SIGINT is
+unblocked, and a SIGINT that came meanwhile is raised as ``KeyboardInterrupt`` right there.
 """
 
 from __future__ import annotations
@@ -42,22 +48,26 @@ def fork_context():
 
 def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # blocked by the parent while it forked
 
 
 @contextlib.contextmanager
-def _sigint_deferred():
-    """While active (main thread), SIGINT is recorded instead of raised; on exit the previous
-    handler is back and a recorded SIGINT is raised as ``KeyboardInterrupt``.  Elsewhere than in
-    the main thread (no Python signal handler can be set there) a no-op."""
+def _sigint_held():
+    """While active (main thread), SIGINT is blocked and, if it comes through another thread,
+    recorded; on exit the previous handler is back, SIGINT unblocked, and one that came
+    meanwhile raised as ``KeyboardInterrupt``.  Elsewhere than in the main thread (no Python
+    signal handler can be set there) a no-op."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     seen = []
     old = signal.signal(signal.SIGINT, lambda signum, frame: seen.append(signum))
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         yield
     finally:
         signal.signal(signal.SIGINT, old)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a pending SIGINT is handled (raised) here
     if seen:
         raise KeyboardInterrupt
 
@@ -70,10 +80,11 @@ def worker_pool(max_workers: int | None, mp_context=None):
     normal exit waits as usual."""
     pool = cf.ProcessPoolExecutor(max_workers=max_workers, mp_context=mp_context, initializer=_ignore_sigint)
     try:
-        with _sigint_deferred():
-            # with fork, the first submit forks every worker (ProcessPoolExecutor starts them all before
-            # its manager thread); a no-op task does it here, under the deferred handler
-            pool.submit(int)
+        with _sigint_held():
+            # the first submit forks every worker (with fork, ProcessPoolExecutor starts them all before
+            # its manager thread) and starts the manager thread, whose first task starts the feeder
+            # thread: a no-op task, waited for, does all of it here
+            pool.submit(int).result()
         yield pool
     except BaseException:
         # no public API before Python 3.14 (terminate_workers); _processes maps pid -> Process

@@ -18,6 +18,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -264,6 +265,34 @@ def test_ctrl_c_as_the_pool_forks_is_not_lost(tmp_path):
         _no_traceback(proc.stdout, proc.stderr)
         assert (proc.returncode, proc.stderr) == (130, "pneucas: interrupted\n")
         assert time.perf_counter() - t0 < 20  # no run finished: it stopped at once (20 s runs)
+
+
+def _blocks_sigint(tid: int) -> bool:
+    with open(f"/proc/self/task/{tid}/status") as f:
+        status = f.read()
+    mask = int(next(line for line in status.splitlines() if line.startswith("SigBlk:")).split()[1], 16)
+    return bool(mask >> (signal.SIGINT - 1) & 1)
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/task"), reason="reads the threads' signal masks in /proc (Linux)")
+def test_the_pools_helper_threads_never_receive_sigint():
+    """The second way a Ctrl-C was lost (5 of 67 runs interrupted 60..100 ms after reproduce's
+    first line hung, the main thread waiting in as_completed): a SIGINT taken by the pool's
+    manager or feeder thread.  Both block SIGINT; the main thread and the workers do not."""
+    from pneucas._pool import fork_context, worker_pool
+
+    with worker_pool(2, fork_context()) as pool:
+        helpers = [pool._executor_manager_thread, pool._call_queue._thread]
+        assert all(t is not None and t.is_alive() for t in helpers)
+        assert all(_blocks_sigint(t.native_id) for t in helpers)
+        assert not _blocks_sigint(threading.main_thread().native_id)
+        workers = [pool.submit(_worker_state).result() for _ in range(4)]
+    assert all(w == (False, signal.SIG_IGN) for w in workers)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def _worker_state():
+    return _blocks_sigint(threading.get_native_id()), signal.getsignal(signal.SIGINT)
 
 
 def test_a_worker_hit_by_ctrl_c_as_it_forks_survives(tmp_path):
