@@ -254,9 +254,10 @@ def _histograms(result: BatchResult, spec: MonteCarloSpec):
     fig, axes = plt.subplots(rows, cols, figsize=(10, 3 * rows))
     for ax, m in zip(axes.ravel(), METRICS):
         v = result.metrics[m][result.ok]
-        ax.hist(v, bins=min(40, max(5, v.size // 10)))
-        ax.set_title(f"{m} ({'V' if m.endswith('_u') else 'm'})", fontsize=9)
-        ax.ticklabel_format(axis="x", style="sci", scilimits=(-2, 3))
+        unit, scale = ("V", 1.0) if m.endswith("_u") else _length_unit(v)
+        ax.hist(v * scale, bins=min(40, max(5, v.size // 10)))
+        ax.set_title(f"{m} ({unit})", fontsize=9)
+        ax.ticklabel_format(axis="x", style="plain", useOffset=False)  # no '1e-5+1e-1' offset ticks
         ax.set_ylabel("draws", fontsize=8)
     for ax in axes.ravel()[len(METRICS):]:
         ax.axis("off")
@@ -265,3 +266,9 @@ def _histograms(result: BatchResult, spec: MonteCarloSpec):
                  f"({int(result.ok.sum())} succeeded)", fontsize=10)
     fig.tight_layout()
     return fig
+
+
+def _length_unit(v: np.ndarray) -> tuple[str, float]:
+    """``(unit, factor from m)`` for a histogram of lengths ``v`` (m): mm, or µm when the largest
+    is below 0.1 mm, so the ticks read as plain numbers."""
+    return ("µm", 1e6) if v.size and float(np.max(np.abs(v))) < 1e-4 else ("mm", 1e3)

@@ -228,6 +228,19 @@ def test_each_stage_stops_at_its_second_settled_iterate(small_fit):
     assert res.status == "Converged (objective and parameters settled)"
 
 
+def test_iteration_numbers_agree_with_the_count(small_fit):
+    """Each stage numbers its lines from iter 0 (its start point, IPOPT's convention), so the last
+    numbers add up to the reported iterations (it printed 0..7 and said "after 6 iterations")."""
+    _, _, res, lines = small_fit
+    per_stage = {}
+    for line in lines:
+        word = line.split()
+        per_stage.setdefault(int(word[1]), []).append(int(word[3]))
+    assert all(ks == list(range(len(ks))) for ks in per_stage.values())
+    assert sum(ks[-1] for ks in per_stage.values()) == res.iterations
+    assert [h[0] for h in res.history] == [k for ks in per_stage.values() for k in ks]
+
+
 def test_report_files(small_fit, tmp_path):
     _, exps, res, _ = small_fit
     md = write_report(tmp_path, res, exps).read_text()

@@ -221,3 +221,29 @@ def test_a_scheduler_nobody_listens_on_is_one_line_within_the_timeout(spec_file,
     assert proc.stderr.startswith(f"pneucas: error: scheduler tcp://127.0.0.1:{port}: no answer within 1 s")
     assert wall < 15  # start-up (imports) + 1 s, not dask's 30 s
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mc.toml"]
+
+
+def test_histograms_in_mm_or_um_with_plain_ticks(spec_file):
+    """Lengths were histogrammed in metres with offset ticks ('1e-5+1e-1'): now mm (or um below
+    0.1 mm), the values scaled exactly, no offset or exponent on any axis."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from pneucas.montecarlo import _histograms, _length_unit
+
+    spec = load_spec(spec_file)
+    with cf.ThreadPoolExecutor(2) as ex:
+        result, _ = run(spec, ex)
+    fig = _histograms(result, spec)
+    fig.canvas.draw()
+    axes = fig.axes[:6]
+    titles = [ax.get_title() for ax in axes]
+    assert titles[:3] == ["rms_e (mm)", "max_abs_e (mm)", "final_abs_e (mm)"] and titles[3:5] == ["rms_u (V)", "max_abs_u (V)"]
+    assert titles[5] == ("max_abs_x_p (µm)" if result.metrics["max_abs_x_p"].max() < 1e-4 else "max_abs_x_p (mm)")
+    for ax, m in zip(axes, ("rms_e", "max_abs_e", "final_abs_e", "rms_u", "max_abs_u", "max_abs_x_p")):
+        assert ax.xaxis.get_major_formatter().get_offset() == ""
+        scale = 1.0 if m.endswith("_u") else _length_unit(result.metrics[m])[1]
+        counts, edges = np.histogram(result.metrics[m][result.ok] * scale, bins=len(ax.patches))
+        assert [p.get_height() for p in ax.patches] == counts.tolist()
+        assert [p.get_x() for p in ax.patches] == pytest.approx(edges[:-1].tolist(), rel=1e-12, abs=1e-15)
+    assert _length_unit(np.array([0.5e-4])) == ("µm", 1e6) and _length_unit(np.array([1e-4])) == ("mm", 1e3)

@@ -48,7 +48,9 @@ def run_identify(args) -> None:
     except FitError as exc:
         print(f"pneucas: identification failed: {exc}", file=sys.stderr)
         raise SystemExit(1) from None
-    print(f"IPOPT {result.status} after {result.iterations} iterations, {result.wall_time:.1f} s wall, "
+    stages = sum(k == 0 for k, *_ in result.history)
+    print(f"IPOPT {result.status} after {result.iterations} iterations in {stages} stage(s) (iter 0 of a stage is "
+          f"its start point), {result.wall_time:.1f} s wall, "
           f"{result.cpu_time:.1f} s CPU; weighted residual RMS {result.residual_scale:.3g}")
     print(result.table())
     with outs:  # the parameter file and the report are written together, once both are ready

@@ -125,7 +125,8 @@ class IdentResult:
     status, success, iterations, wall_time, cpu_time : IPOPT outcome and time, s.
     fits : per experiment ``(X_start, X_fit)``: simulated states (n+1, 6) with the start and the
         fitted parameters (single shooting from the fitted first node).
-    history : per iteration ``(k, objective, max gap, values)``.
+    history : per iteration ``(k, objective, max gap, values)``, ``k`` IPOPT's iteration number in
+        its stage (0: the stage's start point).
     """
 
     params: Params
@@ -412,7 +413,7 @@ def identify(experiments: list[Experiment], fit, start: Params | None = None, op
     iterations = 0
     stages = [(floor, 1e-4), (np.ones(len(experiments)), 1e-6)] if floor.min() < 1 else [(floor, 1e-6)]
     for stage, (weights, rtol) in enumerate(stages):
-        cb.stage, cb.rtol, cb.settled, cb.last = f"stage {stage + 1} ", rtol, 0, None
+        cb.stage, cb.rtol, cb.settled, cb.last, cb.k = f"stage {stage + 1} ", rtol, 0, None, 0  # iter 0: the start
         sol = solver(x0=xs, p=weights, **bounds)
         stats = solver.stats()
         status = "Converged (objective and parameters settled)" if cb.converged else stats["return_status"]
