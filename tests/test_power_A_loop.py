@@ -164,3 +164,33 @@ def test_noise_adds_to_each_measured_channel_before_the_encoder():
     y = [reading, 0.05, Y["a_p"], 3.3e5 + 1234.0, 2.2e5 - 567.0]
     u = float(cl.controller.step(c, y, ref, SMC.vector(), P.vector())[0])
     assert Y["u"] == u and abs(u) > 1e-3
+
+
+@pytest.mark.parametrize("sigma0,scheme", [(16384.0, "exact"), (16384.0 * (1 - 2**-20), "rk4")])
+def test_the_bristle_switch_takes_the_exact_update_from_a_h_equal_to_exact_from(sigma0, scheme):
+    """DAB-SMC's observers (5.107)-(5.108) at ``a h = EXACT_FROM = 0.5`` exactly (``a = |v|/g``,
+    powers of two throughout: ``g = F_C/sigma0 = 2^-10`` m once ``exp(-(v/v_s)^2)`` underflows,
+    ``|v| = 0.5`` m/s, ``h = 2^-10`` s) take the exact update; just below it, RK4's
+    ``z R(-a h) + b h (R(-a h) - 1)/(-a h)``, ``R`` the degree-4 Taylor polynomial of ``e^x``."""
+    from pneucas.controllers.sampled import EXACT_FROM
+
+    p = P.replace(F_C=16.0, F_S=20.0, v_s=0.01, sigma0=sigma0)
+    g = shipped("dabsmc", "hand")
+    h, v = 2.0**-10, 0.5
+    ctrl = build_controller("dabsmc", "adaptive", options=g.options | {"acceleration": "measured"}, period=h)
+    z = {"z0_hat": 3e-4, "z1_hat": -2e-4}
+    c = np.array([z["z0_hat"], z["z1_hat"], p.sigma0, p.sigma1, p.sigma1 + p.sigma2])
+    assert ctrl.states[:5] == ("z0_hat", "z1_hat", "sigma0_hat", "sigma1_hat", "sigma12_hat")
+    x_p, ref = 0.01, np.array([0.0101, 0.49, 0.0, 0.0])
+    c_next = np.asarray(ctrl.step(c, [x_p, v, 0.0, 3e5, 2e5], ref, g.vector(), p.vector())[1]).ravel()
+    a = v / (p.F_C / p.sigma0)
+    assert (a * h == EXACT_FROM) == (scheme == "exact") and a * h <= EXACT_FROM
+    e2 = (v - ref[1]) + g.values["k1"] * (x_p - ref[0])  # (5.131)
+    for i, name in enumerate(("z0_hat", "z1_hat")):
+        b = v - e2 / p.M if name == "z0_hat" else v + e2 / p.M * a  # (5.107), (5.108): z' = b - a z
+        if scheme == "exact":
+            expected = b / a + (z[name] - b / a) * np.exp(-a * h)
+        else:
+            x = -a * h
+            expected = z[name] * (1 + x + x**2 / 2 + x**3 / 6 + x**4 / 24) + b * h * (1 + x / 2 + x**2 / 6 + x**3 / 24)
+        assert c_next[i] == pytest.approx(expected, rel=1e-12)
