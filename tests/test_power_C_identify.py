@@ -222,6 +222,11 @@ def test_fit_figure_plots_mm_kpa_and_residuals_over_their_rms(tmp_path):
         assert line.get_label() == f"{c} ({np.std(r) * scale:.3g} {unit} RMS)"
     assert [t.get_text() for t in ax_r.get_legend().get_texts()] == [r_x.get_label(), r_p.get_label()]
     assert ax_x.get_legend() is not None
+    # a channel the fit reproduces exactly has no RMS to divide by: its residual is drawn as is
+    exact = Experiment("e.csv", t, 0 * t, {"x_p": y["x_p"], "P1": X_fit[:, 1].copy()}, 1e-3)
+    (fig,) = figures_drawn(_figure, exact, X_fit, X_fit, tmp_path / "g.png")
+    r_p = fig.axes[-1].get_lines()[1]
+    assert r_p.get_label() == "P1 (0 kPa RMS)" and not np.any(r_p.get_ydata())
 
 
 def test_friction_map_spans_ten_stribeck_velocities_each_way(tmp_path):

@@ -11,6 +11,7 @@ generator) or by a second route (the closed loop simulated on the VM).
 from __future__ import annotations
 
 import math
+import os
 import threading
 import types
 from pathlib import Path
@@ -73,6 +74,10 @@ def test_default_weights_are_the_documented_ones(tmp_path):
     assert spec.weights == {"e": 1.0, "u": 0.0, "du": 0.0}
     built = TuningSpec("backstepping", shipped("backstepping", "hand"), {"k1": (5.0, 1000.0)})
     assert built.weights == spec.weights and built.dt == 1e-3 and built.horizon == 8.0 and built.settle == 0.0
+    # the solver's and smoothing's documented defaults, the same in code and from a file
+    for s in (spec, built):
+        assert (s.max_iter, s.patience, s.polish, s.polish_step) == (30, 0, 0, 0.05)
+        assert (s.delta, s.homotopy, s.sylvester_margin) == (0.01, (), 1e-3)
 
 
 # -- IPOPT options: each one checked -----------------------------------------------------------------
@@ -88,9 +93,19 @@ def test_every_ipopt_option_is_checked(tmp_path, options, message):
         load_spec(_spec(tmp_path, extra=f"[solver.ipopt]\n{options}\n"))
 
 
-def test_valid_ipopt_options_are_kept(tmp_path):
-    spec = load_spec(_spec(tmp_path, extra="[solver.ipopt]\ntol = 1e-7\nacceptable_iter = 4\n"))
-    assert spec.ipopt == {"tol": 1e-7, "acceptable_iter": 4}
+def test_a_non_finite_real_ipopt_option_is_refused(tmp_path):
+    with pytest.raises(SpecError, match=r"solver\.ipopt\.tol"):
+        load_spec(_spec(tmp_path, extra="[solver.ipopt]\ntol = nan\n"))
+
+
+def test_valid_ipopt_options_are_kept_and_stdout_is_given_back(tmp_path, capfd):
+    """Integer, real and string options pass; checking them borrows file descriptor 1 (IPOPT prints
+    there) and gives it back: a write to fd 1 afterwards reaches the real stdout."""
+    extra = "[solver.ipopt]\ntol = 1e-7\nacceptable_iter = 4\nmu_strategy = 'adaptive'\n"
+    spec = load_spec(_spec(tmp_path, extra=extra))
+    assert spec.ipopt == {"tol": 1e-7, "acceptable_iter": 4, "mu_strategy": "adaptive"}
+    os.write(1, b"after the check\n")
+    assert capfd.readouterr().out == "after the check\n"
 
 
 # -- bounds at their limits ----------------------------------------------------------------------------
@@ -236,3 +251,17 @@ def test_tuning_callback_keeps_iterates_within_1e7_of_the_margin():
     assert cb.best[1] == pytest.approx(2.0, rel=1e-15) and cb.best[0].tolist() == [0.0, 1.0]
     assert [h[2] for h in cb.history] == [1e-7, pytest.approx(1.01e-7, rel=1e-12), 0.5 + 1e-7, 0.0]
     assert lines[0].startswith("iter   0  cost 2.000000e+00  constraint violation 1.0e-07  elapsed")
+
+
+@pytest.mark.parametrize("settle, ok", [(0.298, True), (0.0, True), (0.3 - 1e-3, False), (0.3, False)])
+def test_settle_must_leave_at_least_one_costed_step(tmp_path, settle, ok):
+    """``settle`` lies in [0, horizon - dt): 0.298 s of a 0.3 s horizon at dt = 1 ms is accepted,
+    horizon - dt itself refused, the message giving that limit."""
+    path = _spec(tmp_path)
+    path.write_text(f"settle = {settle!r}\n" + path.read_text(), encoding="utf-8")  # a top-level key
+    if ok:
+        assert load_spec(path).settle == settle
+    else:
+        with pytest.raises(SpecError, match=rf"settle: must lie in \[0, horizon - dt\) = \[0, {0.3 - 1e-3!r}\) s, "
+                                            rf"got {settle!r}$"):
+            load_spec(path)
