@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from drawn_figures import figures_drawn
 
-from pneucas.identify import DataError, design, identify, load_experiment
+from pneucas.identify import DataError, Options, design, identify, load_experiment
 from pneucas.identify.data import Experiment, estimate_noise
 from pneucas.identify.experiments import measure
 from pneucas.identify.fit import _Progress
@@ -154,6 +154,16 @@ def test_progress_stops_after_two_settled_iterations_boundary_included():
     assert cb2.eval(_arg(1.0, [0.0, 0, 0], [3 * tol, 0], 3, 2)) == [0] and cb2.settled == 0  # a gap resets
     assert cb2.eval(_arg(1.0, [2 * tol, 0, 0], [0.0, 0], 3, 2)) == [0] and cb2.settled == 0  # a move resets
     assert lines[0].startswith("iter   0  objective 1.000000e+00  max gap 0.0e+00  F_C=30  (")
+    elapsed = [float(line.rsplit("(", 1)[1].removesuffix(" s)")) for line in lines]
+    assert all(0 <= a <= b < 60 for a, b in zip(elapsed, elapsed[1:]))  # seconds since the callback began
+
+
+def test_valid_noise_levels_are_kept_and_bad_ones_named():
+    o = Options(noise={"x_p": 1e-6, "P1": 300})
+    assert o.noise == {"x_p": 1e-6, "P1": 300}
+    for bad in (0.0, -1.0, float("nan"), "300"):
+        with pytest.raises(ValueError, match=r"^noise\['P1'\]: expected a positive standard deviation, got "):
+            Options(noise={"P1": bad})
 
 
 @pytest.fixture(scope="module")
@@ -209,6 +219,7 @@ def test_fit_figure_plots_mm_kpa_and_residuals_over_their_rms(tmp_path):
     e = Experiment("e.csv", t, 0 * t, y, 1e-3)
     (fig,) = figures_drawn(_figure, e, 0.5 * X_fit, X_fit, tmp_path / "f.png")
     _inside(fig)
+    assert all(ln.get_linewidth() > 0 or ln.get_marker() == "." for ax in fig.axes for ln in ax.get_lines())
     ax_x, ax_p1, ax_p2, ax_r = fig.axes
     measured, start, fitted = ax_x.get_lines()
     np.testing.assert_array_equal(measured.get_ydata(), y["x_p"] * 1e3)  # mm

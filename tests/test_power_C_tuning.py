@@ -26,7 +26,7 @@ from pneucas.params import Params
 from pneucas.simulate import simulate_closed_loop
 from pneucas.tuning.compiled import cost_of
 from pneucas.tuning.engine import TuningResult, _Progress
-from pneucas.tuning.report import TERMS, before_after_figure, metrics, parameter_draws, verdicts, write_report
+from pneucas.tuning.report import TERMS, before_after_figure, held_out, metrics, parameter_draws, verdicts, write_report
 from pneucas.tuning.spec import FRICTION_FIELDS, SpecError, TuningSpec, load_spec
 
 P = Params.canonical()
@@ -162,9 +162,11 @@ def test_metrics_by_hand():
     assert m["rms_du_Vps"] == pytest.approx(math.sqrt(sum((d / 0.5) ** 2 for d in du) / 4), rel=1e-12)
     assert m["mean_abs_du_V"] == pytest.approx(sum(abs(d) for d in du) / 4, rel=1e-12)
     assert m["sat_pct"] == pytest.approx(60.0, rel=1e-12)
-    # a run of 1 s or less is judged on all its samples
+    # a run of 1 s or less is judged on all its samples; one that ends after 1 s from 1 s on
     short = metrics(_run([0.0, 0.5, 1.0], [3e-3, -4e-3, 0.0], [0.0, 0.0, 0.0]), 5.0)
     assert short["rms_e_mm"] == pytest.approx(math.sqrt(25.0 / 3.0), rel=1e-12) and short["sat_pct"] == 0.0
+    just = metrics(_run([0.0, 0.5, 1.0, 1.5], [9.0, 9.0, 3e-3, -4e-3], [0.0] * 4), 5.0)
+    assert just["rms_e_mm"] == pytest.approx(math.sqrt(12.5), rel=1e-12) and just["max_e_mm"] == pytest.approx(4.0)
 
 
 def test_parameter_draws_are_the_seeded_uniforms():
@@ -218,6 +220,7 @@ def test_before_after_figure_one_panel_per_reference(tmp_path):
         assert ax.get_title().startswith(f"backstepping, {ref} ({tag}), friction lugre")
         assert [ln.get_label() for ln in ax.get_lines()] == ["start", "tuned"]
     assert [ax.get_xlabel() for ax in axes] == ["", "", "t [s]"]
+    assert all(ln.get_linewidth() > 0 for ax in axes for ln in ax.get_lines())  # every line visible
     res = simulate_closed_loop("backstepping", "ramp", spec.base, P, "lugre", "model", "none", 0.3, 1e-3,
                                controller_params=P, backend="vm")
     np.testing.assert_allclose(axes[0].get_lines()[0].get_ydata(), res.e * 1e3, rtol=1e-9, atol=1e-9)
@@ -265,3 +268,20 @@ def test_settle_must_leave_at_least_one_costed_step(tmp_path, settle, ok):
         with pytest.raises(SpecError, match=rf"settle: must lie in \[0, horizon - dt\) = \[0, {0.3 - 1e-3!r}\) s, "
                                             rf"got {settle!r}$"):
             load_spec(path)
+
+
+def test_held_out_draws_give_medians_and_the_90th_percentile(tmp_path):
+    """Two parameter draws on the ramp: the row holds the median and the 90th percentile of the
+    two runs' RMS e (each run simulated again here on the VM); single-plant rows have no percentile."""
+    spec = load_spec(_spec(tmp_path, horizon="0.2"))
+    rows = held_out(spec, {"start": spec.base}, draws=2, duration=0.2)
+    (draw_row,) = [r for r in rows if "parameter draws" in r["case"]]
+    assert draw_row["case"] == "ramp, 2 parameter draws (held out): medians" and draw_row["held_out"]
+    rms = []
+    for plant in parameter_draws(2, nominal=P):
+        res = simulate_closed_loop("backstepping", "ramp", spec.base, plant, "lugre", "model", "none", 0.2, 1e-3,
+                                   controller_params=P, backend="vm")
+        rms.append(metrics(res, P.u_max)["rms_e_mm"])
+    assert draw_row["rms_e_mm"] == pytest.approx(np.median(rms), rel=1e-9)
+    assert draw_row["p90_rms_e_mm"] == pytest.approx(min(rms) + 0.9 * (max(rms) - min(rms)), rel=1e-9)  # linear
+    assert all("p90_rms_e_mm" not in r for r in rows if r is not draw_row)
