@@ -283,3 +283,34 @@ def test_model_exchange_derivatives_of_a_non_finite_state_are_an_error(plant_fmu
         fmu.getDerivatives(dx, 6)
     assert "became non-finite at t = 0 s" in capfd.readouterr().out
     fmu.freeInstance()
+
+
+def test_a_controller_input_set_after_a_read_is_the_one_sampled(tmp_path):
+    """Co-simulation, sampled controller: reading u samples the law with the inputs then held;
+    setting an input afterwards invalidates that sample, so the next read (and the step) use the
+    new input.  Both values by the exported CasADi step (VM)."""
+    export = make_export("controller", "smc", None, None, params_input=True, name="cB", compensation="model",
+                         reference_input=False)
+    path = write_fmu(export, tmp_path / "f", stop_time=1.0)
+    md = read_model_description(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path), tmp_path / "x"), modelIdentifier="cB",
+                    instanceName="c")
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    step = export.entries["step"]
+    names = [e.name for e in step.inputs[0].elements]
+    start = {v.name: float(v.start) for v in md.modelVariables if v.causality == "input"}
+    y = [start[n] for n in names]
+    xi, g, p = export.defaults["xi0"], export.defaults["g"], export.defaults["p"]
+    u_a = float(step.function(y, 0.0, xi, g, p)[0])
+    assert fmu.getReal([vr["u"]]) == [u_a]
+    y_b = list(y)
+    y_b[names.index("P1")] += 5e4  # Pa: 50 kPa more in chamber 1
+    u_b = float(step.function(y_b, 0.0, xi, g, p)[0])
+    assert abs(u_b - u_a) > 1e-3  # V: the law sees it
+    fmu.setReal([vr["P1"]], [y_b[names.index("P1")]])
+    assert fmu.getReal([vr["u"]]) == [u_b]
+    fmu.freeInstance()
