@@ -22,7 +22,7 @@ from drawn_figures import figures_drawn
 from pneucas.identify import DataError, Options, design, identify, load_experiment
 from pneucas.identify.data import Experiment, estimate_noise
 from pneucas.identify.experiments import measure
-from pneucas.identify.fit import _Progress
+from pneucas.identify.fit import _bounds, _Progress
 from pneucas.identify.model import held_step, simulate_held, trajectory
 from pneucas.identify.report import _figure, _friction_figure, steady_friction
 from pneucas.params import Params
@@ -164,6 +164,17 @@ def test_valid_noise_levels_are_kept_and_bad_ones_named():
     for bad in (0.0, -1.0, float("nan"), "300"):
         with pytest.raises(ValueError, match=r"^noise\['P1'\]: expected a positive standard deviation, got "):
             Options(noise={"P1": bad})
+
+
+def test_log_bounds_are_a_factor_100_and_the_files_rules():
+    """s = log(theta/theta0) within +-log 100, and C_d <= 1, b <= 0.999, 1 <= alpha <= r on top."""
+    start = P.replace(C_d=0.5, b=0.3, alpha=1.2)
+    lo, hi = _bounds(("F_C", "C_d", "b", "alpha"), start)
+    L = math.log(100.0)
+    np.testing.assert_array_equal(lo, [-L, -L, -L, math.log(1.0 / 1.2)])
+    np.testing.assert_array_equal(hi, [L, math.log(1.0 / 0.5), math.log(0.999 / 0.3), math.log(P.r / 1.2)])
+    lo, hi = _bounds(("C_d",), P.replace(C_d=0.005))  # C_d <= 1 is beyond a factor 100: the factor binds
+    assert (lo[0], hi[0]) == (-L, L)
 
 
 @pytest.fixture(scope="module")
