@@ -387,3 +387,26 @@ def test_the_bristle_node_scale_is_the_files_own_deflection():
     assert state_scale(small)[5] == 20.0 / 1e5
     assert state_scale(P)[5] == 38.5 / 4500.0
     np.testing.assert_array_equal(state_scale(P)[:5], [1e-3, 1e5, 1e5, 0.1, 0.1])
+
+
+def test_a_stiff_seals_record_is_simulated_with_its_stable_step(tmp_path):
+    """Both shootings of the fit integrate with the start file's planned step (the split step for a
+    sigma0 = 1e5 seal): with plain RK4 the single-shooting residuals of the small cylinder's whole
+    steps record (3.76 s) left the physical domain at sample 2858 and identify stopped with 'the
+    sensitivity ... is not finite' (a revert had dropped the step; issue 20 item 3)."""
+    from pathlib import Path
+
+    from pneucas.identify.fit import _sensitivity, state_scale
+    from pneucas.identify.model import simulate_held
+
+    small = load(Path(__file__).with_name("data") / "small_cylinder.toml")
+    truth = small.replace(F_C=18.0, F_S=24.0, sigma2=26.0)
+    d = design("steps", small)
+    X = simulate_held(truth, d.u, d.t[1] - d.t[0])
+    path = _write_csv(tmp_path / "d.csv", d.t, d.u, X[:, 4], X[:, 1])
+    e = load_experiment(path, small.L)
+    sig = [{c: float(estimate_noise(e.y[c])) or 1.0 for c in e.channels}]
+    scale = state_scale(small)
+    r, J = _sensitivity([e], sig, ("F_C", "F_S", "sigma2"), small, Options().friction, Options().segment, scale)(
+        np.zeros(3), _initial_nodes(e, small, Options().friction)[0] / scale)
+    assert np.all(np.isfinite(np.asarray(r))) and np.all(np.isfinite(np.asarray(J)))

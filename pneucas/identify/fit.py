@@ -45,6 +45,7 @@ import numpy as np
 from .. import friction as fr
 from .._ipopt import IterationCallback
 from ..params import Params
+from ..plant.step import plan
 from .data import STATE_INDEX, Experiment, check_samples, estimate_noise
 from .model import segment, simulate_held, trajectory
 
@@ -270,7 +271,8 @@ def _sensitivity(exps, sigmas, names, start, friction, k, scale):
     s = ca.MX.sym("s", len(names))
     x0s = [ca.MX.sym(f"x0_{i}", 6) for i in range(len(exps))]
     p = _param_vector(s, names, start)
-    r = ca.vertcat(*[_residuals(trajectory(friction, start.flow_model, e.dt, e.u, k, ca.diag(scale) @ x0, p), e, sg)
+    r = ca.vertcat(*[_residuals(trajectory(friction, start.flow_model, e.dt, e.u, k, ca.diag(scale) @ x0, p,
+                                           plan(start, e.dt, friction)), e, sg)
                      for e, sg, x0 in zip(exps, sigmas, x0s)])
     v = ca.vertcat(s, *x0s)
     return ca.Function("sensitivity", [s, *x0s], [r, ca.jacobian(r, v)])
@@ -363,6 +365,7 @@ def identify(experiments: list[Experiment], fit, start: Params | None = None, op
     n_res = 0
     relax = ca.MX.sym("relax", len(experiments))
     for i_e, (e, sg, guess) in enumerate(zip(experiments, sigmas, guesses)):
+        step = plan(start, e.dt, options.friction)  # the start's step: the split one for a stiff seal
         n = e.steps
         m, rest = divmod(n, k)
         node_idx = [j * k for j in range(m + 1)] + ([n] if rest else [])
@@ -371,12 +374,12 @@ def identify(experiments: list[Experiment], fit, start: Params | None = None, op
         U = ca.DM(e.u[None, :])
         parts = [S[:, 0]]
         if m:
-            seg = segment(options.friction, start.flow_model, e.dt, k).map(m)
+            seg = segment(options.friction, start.flow_model, e.dt, k, step).map(m)
             S_end, X = seg(S[:, :m], U[:, :m * k], ca.repmat(p, 1, m))
             gaps.append(ca.vec((S_end - S[:, 1:m + 1]) / scale))
             parts.append(X)
         if rest:
-            S_end, X = segment(options.friction, start.flow_model, e.dt, rest)(S[:, m], U[:, m * k:n], p)
+            S_end, X = segment(options.friction, start.flow_model, e.dt, rest, step)(S[:, m], U[:, m * k:n], p)
             gaps.append((S_end - S[:, m + 1]) / scale)
             parts.append(X)
         res.append(_residuals(ca.horzcat(*parts), e, sg, relax[i_e]))
