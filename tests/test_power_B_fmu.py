@@ -41,9 +41,19 @@ def plant_fmu(tmp_path_factory):
     return write_fmu(make_export("plant", None, None, None, params_input=True, name="pB"), folder, stop_time=1.0)
 
 
+CONTROLLER = dict(compensation="model", reference_input=False)
+
+
+@pytest.fixture(scope="module")
+def controller_fmu(tmp_path_factory):
+    """``(export, path)``: the SMC controller (measurements as inputs, internal reference)."""
+    export = make_export("controller", "smc", None, None, params_input=True, name="cB", **CONTROLLER)
+    return export, write_fmu(export, tmp_path_factory.mktemp("fmuC"), stop_time=1.0)
+
+
 def _slave(path, folder, init=True):
     md = read_model_description(str(path))
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path), folder), modelIdentifier="pB",
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path), folder), modelIdentifier=path.stem,
                     instanceName="b")
     fmu.instantiate()
     if init:
@@ -285,21 +295,13 @@ def test_model_exchange_derivatives_of_a_non_finite_state_are_an_error(plant_fmu
     fmu.freeInstance()
 
 
-def test_a_controller_input_set_after_a_read_is_the_one_sampled(tmp_path):
+def test_a_controller_input_set_after_a_read_is_the_one_sampled(controller_fmu, tmp_path):
     """Co-simulation, sampled controller: reading u samples the law with the inputs then held;
     setting an input afterwards invalidates that sample, so the next read (and the step) use the
     new input.  Both values by the exported CasADi step (VM)."""
-    export = make_export("controller", "smc", None, None, params_input=True, name="cB", compensation="model",
-                         reference_input=False)
-    path = write_fmu(export, tmp_path / "f", stop_time=1.0)
+    export, path = controller_fmu
+    fmu, vr = _slave(path, tmp_path / "x")
     md = read_model_description(str(path))
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path), tmp_path / "x"), modelIdentifier="cB",
-                    instanceName="c")
-    fmu.instantiate()
-    fmu.setupExperiment(startTime=0.0)
-    fmu.enterInitializationMode()
-    fmu.exitInitializationMode()
     step = export.entries["step"]
     names = [e.name for e in step.inputs[0].elements]
     start = {v.name: float(v.start) for v in md.modelVariables if v.causality == "input"}
@@ -313,4 +315,27 @@ def test_a_controller_input_set_after_a_read_is_the_one_sampled(tmp_path):
     assert abs(u_b - u_a) > 1e-3  # V: the law sees it
     fmu.setReal([vr["P1"]], [y_b[names.index("P1")]])
     assert fmu.getReal([vr["u"]]) == [u_b]
+    fmu.freeInstance()
+
+
+def test_after_a_non_finite_step_the_fmu_refuses_to_go_on(controller_fmu, tmp_path, capfd):
+    """FMI 2.0 error state: once a step became non-finite (a NaN pressure measurement makes the
+    SMC's command NaN), later steps are refused even with the input repaired; a reset starts over.
+    (The plant's own input cannot do it: its +-u_max limit is fmin/fmax, which map NaN to -u_max.)"""
+    _, path = controller_fmu
+    fmu, vr = _slave(path, tmp_path / "x")
+    P1 = fmu.getReal([vr["P1"]])
+    fmu.setReal([vr["P1"]], [float("nan")])
+    with pytest.raises(Exception, match="fmi2DoStep failed"):
+        fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=DT)
+    assert "became non-finite at t = 0 s" in capfd.readouterr().out
+    fmu.setReal([vr["P1"]], P1)
+    with pytest.raises(Exception, match="fmi2DoStep failed"):
+        fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=DT)
+    fmu.reset()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    fmu.setReal([vr["P1"]], P1)
+    fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=DT)
     fmu.freeInstance()
