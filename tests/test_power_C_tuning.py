@@ -2,7 +2,8 @@
 ``docs/mutation.md`` showed unchecked — the scenario multipliers field by field, the documented
 default weights, the IPOPT options checked one by one, the bounds relative to the start at their
 limits, the horizon's whole number of steps, the report's metrics, verdicts, table and figure, the
-per-run cost, and the IPOPT callback's feasibility limit.
+per-run cost, the IPOPT callback's feasibility limit, the DAB-SMC Sylvester constraint, minimize's
+default margin and the Ctrl-C flag.
 
 Expected values are computed here by hand (from the spec's text, the parameter file, the seeded
 generator) or by a second route (the closed loop simulated on the VM).
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 import threading
 import types
 from pathlib import Path
@@ -22,10 +24,11 @@ import pytest
 from drawn_figures import figures_drawn
 
 from pneucas.gains import shipped
+from pneucas.lyapunov.sylvester import sylvester
 from pneucas.params import Params
 from pneucas.simulate import simulate_closed_loop
 from pneucas.tuning.compiled import cost_of
-from pneucas.tuning.engine import TuningResult, _Progress
+from pneucas.tuning.engine import TuningResult, _Progress, _SigintFlag, build_problem, minimize
 from pneucas.tuning.report import TERMS, before_after_figure, held_out, metrics, parameter_draws, verdicts, write_report
 from pneucas.tuning.spec import FRICTION_FIELDS, SpecError, TuningSpec, load_spec
 
@@ -285,3 +288,64 @@ def test_held_out_draws_give_medians_and_the_90th_percentile(tmp_path):
     assert draw_row["rms_e_mm"] == pytest.approx(np.median(rms), rel=1e-9)
     assert draw_row["p90_rms_e_mm"] == pytest.approx(min(rms) + 0.9 * (max(rms) - min(rms)), rel=1e-9)  # linear
     assert all("p90_rms_e_mm" not in r for r in rows if r is not draw_row)
+
+
+# -- the engine: the Sylvester constraint, minimize's margin, the Ctrl-C flag -----------------------
+
+DABSMC = """\
+controller = "dabsmc"
+compensation = "adaptive"
+base_gains = "hand"
+references = ["ramp"]
+horizon = 0.05
+[tune]
+k1 = {scale = [0.5, 2.0]}
+Gamma1 = {scale = [0.5, 2.0]}
+"""
+
+
+def test_only_dabsmc_gets_the_normalized_sylvester_constraint(tmp_path):
+    """DAB-SMC: the constraint is the derived Q's leading minors over k1, k1 k2, k1 k2 k3 at the
+    tuned gains exp(theta) (the others at their start values); backstepping has none."""
+    assert build_problem(load_spec(_spec(tmp_path)), "vm").constraints is None
+    (tmp_path / "d.toml").write_text(DABSMC, encoding="utf-8")
+    spec = load_spec(tmp_path / "d.toml")
+    problem = build_problem(spec, "vm")
+    theta = problem.theta0 + np.array([0.3, -0.2])
+    g = dict(spec.base.values, k1=float(np.exp(theta[0])), Gamma1=float(np.exp(theta[1])))
+    _, m = sylvester("derived")(g["k1"], g["k2"], g["k3"], g["Gamma1"], g["Gamma2"], P.A2, P.M)
+    m = np.asarray(m).ravel()
+    expected = [m[0] / g["k1"], m[1] / (g["k1"] * g["k2"]), m[2] / (g["k1"] * g["k2"] * g["k3"])]
+    np.testing.assert_allclose(np.asarray(problem.constraints(theta)).ravel(), expected, rtol=1e-12)
+
+
+def test_minimize_default_margin_is_zero():
+    """J = (theta + 1)^2 + 1 with theta >= margin: without a margin the optimum is the boundary 0."""
+    th = ca.MX.sym("th")
+    J = ca.Function("J", [th], [(th + 1) ** 2 + 1])
+    c = ca.Function("c", [th], [th])
+    m = minimize(J, np.array([0.5]), np.array([-3.0]), np.array([3.0]), constraints=c)
+    assert abs(m.x[0]) < 1e-4  # on the boundary (IPOPT may use its 30 iterations to say so)
+    m = minimize(J, np.array([0.5]), np.array([-3.0]), np.array([3.0]), constraints=c, margin=0.25)
+    assert abs(m.x[0] - 0.25) < 1e-4
+
+
+def test_sigint_flag_in_the_main_thread_only():
+    """In the main thread Ctrl-C sets the flag instead of raising, and the old handler comes back;
+    in another thread nothing is installed (signal handlers belong to the main thread)."""
+    old = signal.getsignal(signal.SIGINT)
+    with _SigintFlag() as flag:
+        assert signal.getsignal(signal.SIGINT) is not old
+        os.kill(os.getpid(), signal.SIGINT)
+        assert flag.wait(5.0)
+    assert signal.getsignal(signal.SIGINT) is old
+    seen = []
+
+    def other():
+        with _SigintFlag() as f:
+            seen.append((signal.getsignal(signal.SIGINT) is old, f.is_set()))
+
+    worker = threading.Thread(target=other)
+    worker.start()
+    worker.join()
+    assert seen == [(True, False)]
