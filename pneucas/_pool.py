@@ -27,6 +27,10 @@ with SIGINT blocked in the main thread (threads created then inherit the mask: t
 never receive it) and a handler that only records it; forked workers inherit both until their
 initializer ignores SIGINT and unblocks it.  Then the parent's handler is back, SIGINT is
 unblocked, and a SIGINT that came meanwhile is raised as ``KeyboardInterrupt`` right there.
+Other threads (a BLAS library's, started at import) may still take a SIGINT (1 of 100 runs
+still hung so), so the parent waits with :func:`completed` instead of
+:func:`concurrent.futures.as_completed`: in steps of :data:`POLL` s, after each of which the
+main thread runs a handler that is due.
 """
 
 from __future__ import annotations
@@ -37,7 +41,10 @@ import multiprocessing as mp
 import signal
 import threading
 
-__all__ = ["worker_pool", "fork_context"]
+__all__ = ["worker_pool", "fork_context", "completed", "POLL"]
+
+POLL = 0.1
+"""s: the longest a Ctrl-C waits in :func:`completed` (module docstring)."""
 
 
 def fork_context():
@@ -99,3 +106,13 @@ def worker_pool(max_workers: int | None, mp_context=None):
         pool.shutdown(wait=True, cancel_futures=True)
         raise
     pool.shutdown(wait=True)
+
+
+def completed(futures):
+    """The futures as they complete, as :func:`concurrent.futures.as_completed`, but waiting in
+    steps of :data:`POLL` s so that a SIGINT taken by another thread is handled (module
+    docstring)."""
+    pending = set(futures)
+    while pending:
+        done, pending = cf.wait(pending, timeout=POLL, return_when=cf.FIRST_COMPLETED)
+        yield from done

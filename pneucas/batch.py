@@ -35,6 +35,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ._pool import completed
 from .gains import OBSERVER_DEFAULTS, Gains, shipped
 from .params import ParameterError, Params
 from .result import SimulationError
@@ -251,10 +252,10 @@ def run_batch(scenario: Scenario, draws: Sequence[Draw | Params], executor: cf.E
     try:
         futures = {executor.submit(_run_chunk, scenario, [draws[i] for i in idx], compiled, step): idx
                    for step, idx in chunks}
-        if progress is not None:
-            done = sum(r is not None for r in rows)
-            for f in cf.as_completed(futures):
-                done += len(futures[f])
+        done = sum(r is not None for r in rows)
+        for f in completed(futures):  # not f.result() in turn: a Ctrl-C is handled within _pool.POLL s
+            done += len(futures[f])
+            if progress is not None:
                 progress(done, len(draws))
         for f, idx in futures.items():
             for i, row in zip(idx, f.result()):

@@ -291,6 +291,48 @@ def test_the_pools_helper_threads_never_receive_sigint():
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
+_OTHER_THREAD = """import signal, sys, threading, time
+import concurrent.futures as cf
+from pneucas._pool import completed, fork_context, worker_pool
+
+def poke():  # a SIGINT that another thread takes: CPython only sets its flag for the main thread
+    time.sleep(0.5)
+    signal.pthread_kill(threading.get_ident(), signal.SIGINT)
+
+wait = completed if sys.argv[1] == "completed" else cf.as_completed
+t0 = time.perf_counter()
+try:
+    with worker_pool(1, fork_context()) as pool:
+        futures = [pool.submit(time.sleep, 30)]
+        threading.Thread(target=poke).start()
+        t0 = time.perf_counter()
+        for f in wait(futures):
+            pass
+except KeyboardInterrupt:
+    print(f"{time.perf_counter() - t0:.3f}")
+"""
+
+
+def test_a_sigint_another_thread_takes_is_handled_within_poll():
+    """The third way (1 of 100 runs with the helpers blocking SIGINT still hung in as_completed):
+    a thread the pool did not start takes the SIGINT.  completed() handles it within POLL s of
+    its arrival; as_completed waits for the 30 s task."""
+    from pneucas._pool import POLL
+
+    proc = subprocess.run([sys.executable, "-c", _OTHER_THREAD, "completed"], capture_output=True, text=True,
+                          timeout=25)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    assert 0.5 <= float(proc.stdout) < 0.5 + POLL + 0.3
+    old = subprocess.Popen([sys.executable, "-c", _OTHER_THREAD, "as_completed"], stdout=subprocess.PIPE,
+                           start_new_session=True)
+    try:
+        with pytest.raises(subprocess.TimeoutExpired):  # the same with as_completed: no handler runs
+            old.communicate(timeout=3)
+    finally:
+        os.killpg(old.pid, signal.SIGKILL)  # and its worker
+        old.communicate()
+
+
 def _worker_state():
     return _blocks_sigint(threading.get_native_id()), signal.getsignal(signal.SIGINT)
 

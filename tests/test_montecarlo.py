@@ -188,7 +188,8 @@ def test_ctrl_c_stops_at_once_on_a_line_of_its_own(tmp_path):
             proc.wait()
     err = (err + rest).decode()
     assert proc.returncode == 130 and "Traceback" not in err, err
-    bar, message = err.rsplit("\n", 2)[-3:-1]
+    assert err.count("\n") == 2, repr(err)
+    bar, message = err.split("\n")[:2]
     assert bar.startswith("\rmontecarlo: ") and " 100 % " not in bar and message == "pneucas: interrupted"
     assert stop < 2.0, stop
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mc.toml"]

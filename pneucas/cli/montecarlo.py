@@ -62,9 +62,9 @@ class _Progress:
     def __call__(self, done: int, total: int) -> None:
         filled = int(self.width * done / total)
         bar = "=" * filled + " " * (self.width - filled)
+        self.open = True  # first: a Ctrl-C during the write still ends the line
         self.stream.write(f"\rmontecarlo: {done}/{total} draws [{bar}] {100 * done / total:3.0f} % "
                           f"{time.perf_counter() - self.t0:.1f} s")
-        self.open = True
         if done == total:
             self.end_line()
         self.stream.flush()

@@ -3,7 +3,6 @@ configuration and spread over worker processes; the driver :func:`reproduce`."""
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import fnmatch
 import os
 import time
@@ -11,7 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
 
-from .._pool import fork_context, worker_pool
+from .._pool import completed, fork_context, worker_pool
 from ..gains import Gains
 from ..params import Params
 from ..result import SimulationError, atomic_write
@@ -181,7 +180,7 @@ def reproduce(out: Path, params: Params | None = None, progress: Callable[[str],
     else:
         with worker_pool(jobs, fork_context()) as pool:
             futures = {pool.submit(_run_group, group_list[i], *args): i for i in order}
-            for fut in cf.as_completed(futures):
+            for fut in completed(futures):
                 report(group_list[futures[fut]], fut.result())
 
     rows = summary_rows(job_list, records, duration)
