@@ -194,3 +194,24 @@ def test_the_bristle_switch_takes_the_exact_update_from_a_h_equal_to_exact_from(
             x = -a * h
             expected = z[name] * (1 + x + x**2 / 2 + x**3 / 6 + x**4 / 24) + b * h * (1 + x / 2 + x**2 / 6 + x**3 / 24)
         assert c_next[i] == pytest.approx(expected, rel=1e-12)
+
+
+def test_the_acceleration_observer_replaces_the_accelerometer_by_the_model():
+    """``acceleration = "observer"`` with the ideal velocity: backstepping (no friction model,
+    ``F_hat = 0``) computes the command the ideal rig computes when its accelerometer reads
+    ``A2 P_L/M`` with ``P_L = (P1 - P2) + (A1 - A2)/A2 (P1 - P_atm)`` (2.22), whatever the rig's
+    ``a_p`` says; the step does not read it."""
+    from pneucas.params import load
+    from pathlib import Path
+
+    p = load(Path(__file__).with_name("data") / "small_cylinder.toml")
+    g = shipped("backstepping", "hand")
+    observed = build_controller("backstepping", "none", options=g.options, sensors=Sensors(acceleration="observer"))
+    ideal = build_controller("backstepping", "none", options=g.options)
+    assert observed.measured == ("x_p", "v_p", "P1", "P2") and "a_p" in ideal.measured
+    x_p, v, P1, P2, ref = 0.01, 0.05, p.P1_0 + 1.5e4, p.P2_0, [0.0101, 0.05, 0.0, 0.0]  # |u| < u_max
+    a_model = p.A2 * ((P1 - P2) + (p.A1 - p.A2) / p.A2 * (P1 - p.P_atm)) / p.M
+    u_obs = float(observed.step([], [x_p, v, -77.0, P1, P2], ref, g.vector(), p.vector())[0])
+    u_ideal = float(ideal.step([], [x_p, v, a_model, P1, P2], ref, g.vector(), p.vector())[0])
+    u_zero = float(ideal.step([], [x_p, v, 0.0, P1, P2], ref, g.vector(), p.vector())[0])
+    assert u_obs == pytest.approx(u_ideal, rel=1e-12) and 0.5 < abs(u_obs) < p.u_max and abs(u_zero - u_obs) > 0.1
