@@ -228,6 +228,15 @@ def test_controller_inputs_start_at_the_files_initial_state():
         if name in start:
             assert start[name] == getattr(params, field), name
     assert not model.continuous and "der" not in model.functions and model.offsets["der"][1] == 0
+    # the inputs are the measurements and the reference, in the step's order
+    inputs = [v.name for v in model.variables if v.causality == "input"]
+    assert inputs == ["x_p", "v_p", "P1", "P2", "x_d", "xd1", "xd2", "xd3"]
+    # with the reference inside, its time t is the FMU's own (the sample time), not an input
+    own = fmu_model(make_export("controller", "smc", None, None, params_input=True, name="cB", **CONTROLLER))
+    assert [v.name for v in own.variables if v.causality == "input"] == ["x_p", "v_p", "P1", "P2"]
+    assert own.offsets["w"] == (own.offsets["s"][1], 4)
+    closed = fmu_model(make_export("closed-loop", "smc", None, None, params_input=True, name="kB"))
+    assert closed.offsets["w"][1] == 0 and not [v for v in closed.variables if v.causality == "input"]
 
 
 def test_c_source_configuration_matches_the_model():
