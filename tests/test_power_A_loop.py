@@ -148,22 +148,25 @@ def test_noise_adds_to_each_measured_channel_before_the_encoder():
                   velocity_window=3)
     cl = build_closed_loop("smc", "dsine", compensation="model", options=SMC.options, sensors=rig)
     assert cl.sensors.noise_channels() == ("x_p", "P1", "P2")
-    X = cl.initial_state(P, P, SMC)
-    X[STATES.index("x_p")], X[STATES.index("P1")], X[STATES.index("P2")], X[STATES.index("v_p")] = \
-        0.0123, 3.3e5, 2.2e5, 0.05
-    X[cl.states.index("x_m1")], X[cl.states.index("x_m2")] = 0.0122, 0.0121
     t, noise = 0.37, np.array([2.7e-6, 1234.0, -567.0])
+    ref = np.array([float(v) for v in reference("dsine").expressions(t)])
+    X = cl.initial_state(P, P, SMC)  # on the reference, moving with it (the command is not saturated)
+    X[STATES.index("x_p")], X[STATES.index("P1")], X[STATES.index("P2")], X[STATES.index("v_p")] = \
+        0.034675, 3.1e5, P.P2_0, ref[1]
+    X[cl.states.index("x_m1")], X[cl.states.index("x_m2")] = 0.034588, 0.034501
     tk = np.r_[t, noise]
     Y = dict(zip(cl.signals, np.asarray(cl.outputs(X, tk, P.vector(), P.vector(), SMC.vector())).ravel()))
     X_next = dict(zip(cl.states, np.asarray(cl.step(X, tk, P.vector(), P.vector(), SMC.vector())).ravel()))
-    reading = np.floor((0.0123 + 2.7e-6) * 1e6 + 0.5) / 1e6
-    assert X_next["x_m1"] == reading == 0.012303 and X_next["x_m2"] == 0.0122
-    ref = np.array([float(v) for v in reference("dsine").expressions(t)])
-    assert Y["x_d"] == ref[0] and Y["e"] == 0.0123 - ref[0]
+    reading = np.floor((0.034675 + 2.7e-6) * 1e6 + 0.5) / 1e6
+    assert X_next["x_m1"] == reading == 0.034678 and X_next["x_m2"] == 0.034588
+    assert Y["x_d"] == ref[0] and Y["e"] == 0.034675 - ref[0]
     c = X[len(STATES):]
-    y = [reading, 0.05, Y["a_p"], 3.3e5 + 1234.0, 2.2e5 - 567.0]
+    y = [reading, ref[1], Y["a_p"], 3.1e5 + 1234.0, P.P2_0 - 567.0]
     u = float(cl.controller.step(c, y, ref, SMC.vector(), P.vector())[0])
-    assert Y["u"] == u and abs(u) > 1e-3
+    assert Y["u"] == u and 0.5 < abs(u) < P.u_max
+    for wrong in ([reading, ref[1], Y["a_p"], 3.1e5, P.P2_0], [reading, ref[1], Y["a_p"], 3.1e5 + 1234.0, P.P2_0],
+                  [reading, ref[1], Y["a_p"], 3.1e5, P.P2_0 - 567.0]):  # the noise of each pressure matters
+        assert abs(float(cl.controller.step(c, wrong, ref, SMC.vector(), P.vector())[0]) - u) > 1e-3
 
 
 @pytest.mark.parametrize("sigma0,scheme", [(16384.0, "exact"), (16384.0 * (1 - 2**-20), "rk4")])

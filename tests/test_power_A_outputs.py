@@ -29,7 +29,16 @@ def test_temporary_paths_are_a_file_or_a_folder_with_the_umask_modes(tmp_path):
     d = temporary_path(tmp_path / "fmu", folder=True)
     assert f.is_file() and f.stat().st_size == 0 and f.name.startswith(".run.csv.") and f.suffix == ".tmp"
     assert d.is_dir() and not any(d.iterdir()) and d.name.startswith(".fmu.")
-    assert f.stat().st_mode & 0o777 == umask_mode(0o666) and d.stat().st_mode & 0o777 == umask_mode(0o777)
+    mask = os.umask(0o022)  # the process umask, read independently of _outputs' /proc parser
+    os.umask(mask)
+    assert f.stat().st_mode & 0o777 == 0o666 & ~mask == umask_mode(0o666)
+    assert d.stat().st_mode & 0o777 == 0o777 & ~mask == umask_mode(0o777)
+    os.umask(0o027)  # a mask with other digits: read again, not remembered
+    try:
+        assert umask_mode(0o666) == 0o640 and umask_mode(0o777) == 0o750
+        assert temporary_path(tmp_path / "b.csv").stat().st_mode & 0o777 == 0o640
+    finally:
+        os.umask(mask)
 
 
 def test_the_marker_lists_what_was_written_and_a_replacement_leaves_no_trace(tmp_path):
