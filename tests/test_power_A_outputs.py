@@ -112,3 +112,23 @@ def test_a_failing_folder_writer_leaves_no_temporary_folder(tmp_path):
     with pytest.raises(OSError, match="fmu"):
         outs.stage(out, writer)
     assert sorted(os.listdir(tmp_path / "deep")) == []
+
+
+def test_into_creates_missing_parents_and_refuses_a_file(tmp_path):
+    """``reproduce --out a/b``: the folder and its missing parents are created at once."""
+    out = Outputs().into("--out", tmp_path / "a" / "b")
+    assert out == tmp_path / "a" / "b" and out.is_dir()
+    (tmp_path / "f").write_text("")
+    with pytest.raises(OutputError, match="^--out: '.*f' is a file, expected a folder$"):
+        Outputs().into("--out", tmp_path / "f")
+
+
+def test_a_writer_that_removed_its_temporary_file_still_reports_its_own_error(tmp_path):
+    def writer(tmp):
+        tmp.unlink()
+        raise OSError(5, "Input/output error")
+
+    outs = Outputs()
+    with pytest.raises(OSError, match=r"Input/output error: '.*run\.csv'$"):
+        outs.stage(outs.file("--out", tmp_path / "run.csv"), writer)
+    assert list(tmp_path.iterdir()) == []
