@@ -249,6 +249,11 @@ def test_c_source_configuration_matches_the_model():
     assert (defines["FMU_OP"], defines["FMU_OY"], defines["FMU_NY"], defines["FMU_OD"]) == (
         str(o["p"][0]), str(o["y"][0]), str(o["y"][1]), str(o["der"][0]))
     assert defines["FMU_DT_TEXT"] == '"0.001"' and defines["FMU_GUID"] == f'"{guid}"'
+    # one nominal per continuous state (GetNominalsOfContinuousStates): the states' magnitudes
+    head = "static const double fmu_nominal["
+    body = text[text.index(head) + len(head):].split("};")[0]
+    size, values = body.split("] = {")
+    assert int(size) == 6 and [float(v) for v in values.split(",")] == [1e-3, 1e5, 1e5, 0.1, 0.1, 1e-5]
     assert fmu_c_source(model)[1] == guid  # the GUID is a function of the model
 
 
@@ -348,3 +353,20 @@ def test_after_a_non_finite_step_the_fmu_refuses_to_go_on(controller_fmu, tmp_pa
     fmu.setReal([vr["P1"]], P1)
     fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=DT)
     fmu.freeInstance()
+
+
+def test_the_parameters_of_an_fmu_are_those_its_equations_depend_on():
+    """A second method for the hidden parameters: a field is an FMU parameter exactly when an
+    output of ``step``/``out``/``der`` depends on it structurally (``casadi.depends_on`` on the
+    symbolic outputs), whether it enters linearly (``V01`` in ``V1``) or not (``M``)."""
+    import casadi as ca
+
+    model = fmu_model(make_export("plant", None, None, None, params_input=True, name="pB"))
+    o = model.offsets
+    p_names = model.slots[o["p"][0]:o["p"][0] + o["p"][1]]
+    s, t, w, p = ca.SX.sym("s", o["s"][1]), ca.SX.sym("t"), ca.SX.sym("w", o["w"][1]), ca.SX.sym("p", o["p"][1])
+    outs = ca.vertcat(*[f(s, t, w, p) for f in model.functions.values()])
+    depends = [name for i, name in enumerate(p_names) if ca.depends_on(outs, p[i])]
+    params = [v.name for v in model.variables if v.causality == "parameter"]
+    assert params == depends
+    assert "V01" in params and "M" in params and "P1_0" not in params  # linear, nonlinear, initial state only
