@@ -101,3 +101,18 @@ def test_linearization_notebook_runs(tmp_path, monkeypatch):
     assert "closed form and exact linearization agree" in last, last
     figures = [o for c in code for o in c.outputs if o.output_type == "display_data" and "image/png" in o.get("data", {})]
     assert len(figures) == 3
+
+
+@pytest.mark.parametrize("name", NOTEBOOKS + (LINEARIZATION,))
+def test_an_executed_copy_is_rendered_into_docs(name):
+    """``docs/notebooks/<name>.ipynb`` (``python notebooks/render.py``) is the notebook executed, with
+    its outputs, readable without Jupyter; its cells are the stored notebook's (re-render after an
+    edit)."""
+    source = nbformat.read(_path(name), as_version=4)
+    rendered = nbformat.read(NOTEBOOK_DIR.parent / "docs" / "notebooks" / f"{name}.ipynb", as_version=4)
+    assert [c.source for c in rendered.cells] == [c.source for c in source.cells], f"{name}: re-render it"
+    code = [c for c in rendered.cells if c.cell_type == "code"]
+    assert all(c.execution_count is not None for c in code)
+    assert not [o for c in code for o in c.outputs if o.output_type == "error"]
+    assert any("image/png" in o.get("data", {}) for c in code for o in c.outputs)
+    assert rendered.metadata["pneucas"]["duration_s"] > 0
