@@ -8,9 +8,32 @@ with the problem sizes and implements :meth:`IterationCallback.eval`.
 
 from __future__ import annotations
 
+import signal
+import threading
+
 import casadi as ca
 
-__all__ = ["IterationCallback"]
+__all__ = ["IterationCallback", "SigintFlag"]
+
+
+class SigintFlag:
+    """While active (main thread only), Ctrl-C sets the event ``flag`` instead of raising
+    ``KeyboardInterrupt``: CasADi would swallow that exception inside the iteration callback
+    (IPOPT then ends with "NonIpopt_Exception_Thrown" and a CasADi warning); the callback reads
+    the flag and returns 1, and the caller raises after the solver has returned."""
+
+    def __init__(self):
+        self.flag, self._old = threading.Event(), None
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, lambda signum, frame: self.flag.set())
+        return self.flag
+
+    def __exit__(self, *exc):
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+        return False
 
 
 class IterationCallback(ca.Callback):

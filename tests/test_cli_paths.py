@@ -371,3 +371,23 @@ def test_ctrl_c_while_tuning_writes_no_gains(tmp_path, smc_tuning_spec):
     assert rc == 130  # issue 12: Ctrl-C anywhere in tune is an interruption, not a failed run
     assert re.fullmatch(r"pneucas: interrupted after \d+ IPOPT iterations; .*no gains written.*\n", err)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["spec.toml"]
+
+
+def test_ctrl_c_while_identifying_is_one_line(tmp_path):
+    """Ctrl-C during the fit (issue 21 item 5): it printed three lines (CasADi's warning,
+    'identification failed', 'interrupted'); IPOPT now stops at the end of the iteration and the
+    command says only that it was interrupted, writing nothing."""
+    from pneucas.identify import design
+    from pneucas.identify.model import simulate_held
+    from pneucas.params import Params
+
+    truth = Params.canonical().replace(F_C=36.0, sigma2=60.0)
+    d = design("steps", Params.canonical(), duration=1.2)
+    X = simulate_held(truth, d.u, d.t[1] - d.t[0])
+    np.savetxt(tmp_path / "d.csv", np.column_stack([d.t, d.u, X[:, 4], X[:, 1]]), delimiter=",", fmt="%.17g",
+               header="t,u,x_p,P1", comments="")
+    rc, out, err = _interrupt_after_first_line(["identify", "d.csv", "--fit", "F_C,sigma2", "--out", "f.toml"],
+                                               tmp_path, "stage ")
+    _no_traceback(out, err)
+    assert (rc, err) == (130, "pneucas: interrupted\n"), err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.csv"]

@@ -28,7 +28,8 @@ from pneucas.lyapunov.sylvester import sylvester
 from pneucas.params import Params
 from pneucas.simulate import simulate_closed_loop
 from pneucas.tuning.compiled import cost_of
-from pneucas.tuning.engine import TuningResult, _Progress, _SigintFlag, build_problem, minimize
+from pneucas._ipopt import SigintFlag
+from pneucas.tuning.engine import TuningResult, _Progress, build_problem, minimize
 from pneucas.tuning.report import TERMS, before_after_figure, held_out, metrics, parameter_draws, verdicts, write_report
 from pneucas.tuning.spec import FRICTION_FIELDS, SpecError, TuningSpec, load_spec
 
@@ -334,7 +335,7 @@ def test_sigint_flag_in_the_main_thread_only():
     """In the main thread Ctrl-C sets the flag instead of raising, and the old handler comes back;
     in another thread nothing is installed (signal handlers belong to the main thread)."""
     old = signal.getsignal(signal.SIGINT)
-    with _SigintFlag() as flag:
+    with SigintFlag() as flag:
         assert signal.getsignal(signal.SIGINT) is not old
         os.kill(os.getpid(), signal.SIGINT)
         assert flag.wait(5.0)
@@ -342,7 +343,7 @@ def test_sigint_flag_in_the_main_thread_only():
     seen = []
 
     def other():
-        with _SigintFlag() as f:
+        with SigintFlag() as f:
             seen.append((signal.getsignal(signal.SIGINT) is old, f.is_set()))
 
     worker = threading.Thread(target=other)

@@ -43,7 +43,7 @@ import casadi as ca
 import numpy as np
 
 from .. import friction as fr
-from .._ipopt import IterationCallback
+from .._ipopt import IterationCallback, SigintFlag
 from ..params import Params
 from ..plant.step import plan
 from .data import STATE_INDEX, Experiment, check_samples, estimate_noise
@@ -236,6 +236,7 @@ class _Progress(IterationCallback):
         self.n_gap, self.names, self.start, self.report = n_gap, names, start_values, report
         self.k, self.history, self.t0 = 0, [], time.perf_counter()
         self.stage, self.rtol, self.settled, self.converged, self.last = "", 1e-8, 0, False, None
+        self.stop = None  # a SigintFlag's event while the stages run: Ctrl-C stops IPOPT at the next iteration
         super().__init__("identify_progress", nx, ng)
 
     def eval(self, arg):
@@ -256,7 +257,8 @@ class _Progress(IterationCallback):
                     f"({time.perf_counter() - self.t0:.1f} s)")
         self.k += 1
         self.converged = self.settled >= 2
-        return [1 if self.converged else 0]  # 1 asks IPOPT to stop
+        interrupted = self.stop is not None and self.stop.is_set()
+        return [1 if self.converged or interrupted else 0]  # 1 asks IPOPT to stop
 
 
 def _residuals(X, exp: Experiment, sigma: dict, relax=1.0):
@@ -417,7 +419,10 @@ def identify(experiments: list[Experiment], fit, start: Params | None = None, op
     stages = [(floor, 1e-4), (np.ones(len(experiments)), 1e-6)] if floor.min() < 1 else [(floor, 1e-6)]
     for stage, (weights, rtol) in enumerate(stages):
         cb.stage, cb.rtol, cb.settled, cb.last, cb.k = f"stage {stage + 1} ", rtol, 0, None, 0  # iter 0: the start
-        sol = solver(x0=xs, p=weights, **bounds)
+        with SigintFlag() as cb.stop:  # Ctrl-C: IPOPT stops, then one KeyboardInterrupt (no CasADi warning)
+            sol = solver(x0=xs, p=weights, **bounds)
+        if cb.stop.is_set():
+            raise KeyboardInterrupt
         stats = solver.stats()
         status = "Converged (objective and parameters settled)" if cb.converged else stats["return_status"]
         iterations += int(stats["iter_count"])

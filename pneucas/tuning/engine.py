@@ -53,8 +53,6 @@ back) and an IPOPT constraint only near its margin or from an infeasible start: 
 from __future__ import annotations
 
 import os
-import signal
-import threading
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -62,7 +60,7 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
-from .._ipopt import IterationCallback
+from .._ipopt import IterationCallback, SigintFlag
 from ..closedloop import build_closed_loop
 from ..gains import Gains
 from ..lyapunov.sylvester import sylvester
@@ -328,25 +326,6 @@ class _Progress(IterationCallback):
         return [1 if self.stop.is_set() or self.monitor_stop else 0]
 
 
-class _SigintFlag:
-    """While active (main thread only), Ctrl-C sets the event ``flag`` instead of raising
-    ``KeyboardInterrupt``: CasADi would swallow that exception inside the iteration callback
-    (IPOPT then ends with "NonIpopt_Exception_Thrown"); the callback reads the flag instead."""
-
-    def __init__(self):
-        self.flag, self._old = threading.Event(), None
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            self._old = signal.signal(signal.SIGINT, lambda signum, frame: self.flag.set())
-        return self.flag
-
-    def __exit__(self, *exc):
-        if self._old is not None:
-            signal.signal(signal.SIGINT, self._old)
-        return False
-
-
 @dataclass(frozen=True)
 class Minimum:
     """Outcome of :func:`minimize`: ``x`` (best point returned), IPOPT ``status``/``success``,
@@ -413,7 +392,7 @@ def minimize(J: ca.Function, theta0, lbx, ubx, constraints: ca.Function | None =
         raise TuningError(f"the start cost is {J0!r}: the start gains do not give a usable run")
     theta = ca.MX.sym("theta", len(theta0))
     f = ca.log(J(theta) / J0)  # log: scale-free, tolerances are relative
-    with _SigintFlag() as stop:
+    with SigintFlag() as stop:
         cb = _Progress(len(theta0), constraints, J0, margin, progress, stop, monitor)
         opts = {"ipopt.max_iter": max_iter, "ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False,
                 "iteration_callback": cb,
