@@ -85,3 +85,17 @@ def test_an_iso6358_controller_model_is_refused_with_the_equivalent_nozzle():
         per_cdw = p.x_v_max * float(flow.nozzle_flux(p.P_s, 0.0, 1.0, p.T, p.R, p.r))  # kg/s per m of C_d w
         quoted = float(re.search(r"C_d w = ([0-9.e+-]+) m\)", message).group(1))
         assert quoted == pytest.approx(iso / per_cdw, rel=5e-4)  # printed to 4 significant digits
+
+
+def test_the_law_interface_records_are_immutable():
+    """A law cannot alter the measurement its caller holds (the classic laws build a new one with
+    ``dataclasses.replace`` for the model acceleration), nor a result or the area ratios."""
+    import dataclasses
+
+    from pneucas.controllers.base import AreaRatios, LawResult
+
+    records = (Measurement(0.0, 0.0, 0.0, 3e5, 2e5, (0.0, 0.0, 0.0, 0.0)), LawResult(1.0), AreaRatios(0.0, 1.0))
+    for record, field in zip(records, ("a_p", "N", "kappa")):
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            setattr(record, field, 5.0)
+    assert dataclasses.replace(records[0], a_p=2.0).a_p == 2.0 and records[0].a_p == 0.0
