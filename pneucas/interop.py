@@ -53,12 +53,16 @@ def closed_loop_system(controller: str, trajectory: str = "ramp", gains: Gains |
 
     States are the closed-loop state (plant, then controller); outputs the states then the
     logged signals (``F_f, u, x_d, e, ...``), at each sample ``t_k = k dt``, so
-    ``control.input_output_response(sys, t, 0, X0)`` is ``pneucas simulate``'s run.  ``sensors``
+    ``control.input_output_response(sys, t, 0, X0)`` is ``pneucas simulate``'s run (the same
+    plant step, :func:`pneucas.plant.step.plan`, and the same refusal of a reference that leaves
+    the stroke).  ``sensors``
     (:class:`pneucas.sensors.Sensors`, default ideal) must be noise-free: a python-control update
     sees only ``t``, not the noise samples the simulation draws for the whole horizon.
     """
     control = require("control", "control")
     from .closedloop import build_closed_loop
+    from .plant.step import plan
+    from .references import check_within_stroke
     from .sensors import IDEAL
 
     sensors = IDEAL if sensors is None else sensors
@@ -69,9 +73,10 @@ def closed_loop_system(controller: str, trajectory: str = "ramp", gains: Gains |
     gains = shipped(controller) if gains is None else gains
     params = Params.canonical() if params is None else params
     pc = params if controller_params is None else controller_params
+    check_within_stroke(trajectory, params)
     alpha = gains.observer.get("alpha", 1.4)
     cl = build_closed_loop(controller, trajectory, friction, compensation, observer, gains.options, alpha, dt, sensors,
-                           params.flow_model)
+                           params.flow_model, plan(params, dt, friction))  # simulate's step (stiff seals)
     w = (params.vector(), pc.vector(), gains.vector())
 
     def updfcn(t, x, u, p):

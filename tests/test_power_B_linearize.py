@@ -197,3 +197,19 @@ def test_natural_frequency_defaults_to_the_centre_at_the_initial_pressure():
         w = math.sqrt(p.r * (p.A1 ** 2 * P1 / V1 + p.A2 ** 2 * P2 / V2) / p.M)
         assert natural_frequency(p) == pytest.approx(w, rel=1e-12)
         assert pneumatic_stiffness(p) == pytest.approx(w ** 2 * p.M, rel=1e-12)
+
+
+def test_closed_loop_system_takes_simulates_step_for_a_stiff_seal_and_refuses_a_reference_off_the_stroke():
+    """sigma0 = 1e7 N/m (a real seal): the python-control loop uses the plant step ``simulate``
+    plans (pneucas.plant.step.plan), so it reproduces the run sample for sample (it drifted by
+    3e-8 m with plain RK4); a ramp beyond a 200 mm stroke is refused as ``simulate`` refuses it."""
+    from pneucas.interop import closed_loop_system
+    from pneucas.references import TrajectoryError
+
+    stiff = P.replace(sigma0=1e7)
+    sys, X0 = closed_loop_system("smc", params=stiff, compensation="model")
+    res = simulate_closed_loop("smc", "ramp", params=stiff, compensation="model", duration=0.5)
+    np.testing.assert_array_equal(_replay(sys, X0, 500).outputs[sys.output_labels.index("x_p")], res["x_p"])
+    assert np.abs(res["x_p"]).max() > 1e-7  # m: it moved (presliding), so the step mattered
+    with pytest.raises(TrajectoryError, match="outside"):
+        closed_loop_system("smc", params=SMALL)
