@@ -20,6 +20,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -109,7 +110,9 @@ def test_verify_json_through_the_cli(run_cli, tmp_path):
     assert report["claims"] and all({"id", "holds", "detail"} <= set(c) and isinstance(c["holds"], bool)
                                     for c in report["claims"])
     for c in report["claims"]:  # the printed summary says what the file says
-        assert re.search(rf"^  {re.escape(c['id'])} ", out, re.M)
+        # the table's first column (a long id wraps: its first word starts a line; the table itself is
+        # parsed back against the JSON in test_verify.py)
+        assert re.search(rf"^{re.escape(c['id'].split()[0])}", out, re.M)
     Q = np.array(report["Q"])
     assert Q.shape == (3, 3) and np.array_equal(Q, Q.T)
     minors = [Q[0, 0], np.linalg.det(Q[:2, :2]), np.linalg.det(Q)]
@@ -192,17 +195,33 @@ def test_export_closed_loop_with_the_observer(run_cli, tmp_path):
 # -- a failed run: exit 1 --------------------------------------------------------------------
 
 def test_failed_run_exits_1_without_outputs(run_cli, tmp_path):
-    """tau = 0.1 ms with dt = 1 ms puts the spool's RK4 far outside its stability region (h/tau = 10,
-    growth 291 per step): x_v overflows once the valve leaves its deadband."""
-    (tmp_path / "fast.toml").write_text("[valve]\ntau = 1e-4\n")
-    rc, out, err = run_cli(["simulate", "--input", "sine", "--params", "fast.toml", "--duration", "1",
-                            "--out", "run.csv", "--plot", "run.png"], cwd=tmp_path)
+    """A run that leaves the physical domain while it runs: DAB-SMC with its sigma0_hat adaptation
+    gain 1e-300 (the rate overflows).  (The old case, tau = 0.1 ms at dt = 1 ms, now runs: the
+    plant step is planned with the sub-steps the spool needs.)"""
+    hand = Path(__file__).resolve().parents[1] / "pneucas" / "data" / "gains" / "dabsmc_hand.toml"
+    (tmp_path / "g.toml").write_text("\n".join("gamma0 = 1e-300" if line.startswith("gamma0 =") else line
+                                               for line in hand.read_text(encoding="utf-8").splitlines()) + "\n")
+    rc, out, err = run_cli(["simulate", "--controller", "dabsmc", "--compensation", "adaptive", "--trajectory", "ramp",
+                            "--gains", "g.toml", "--duration", "1", "--out", "run.csv", "--plot", "run.png"],
+                           cwd=tmp_path)
     _no_traceback(out, err)
     assert (rc, out) == (1, "")
-    assert err.count("\n") == 1 and err.startswith("pneucas: simulation failed: x_v became ")
-    t_fail = float(re.search(r"at t = (\S+) s", err).group(1))
-    assert 0.08 < t_fail < 0.3  # after u first exceeds the deadband (t = 0.076 s)
+    assert err.count("\n") == 1 and err.startswith("pneucas: simulation failed: A_v_cmd became ")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["g.toml"]
+
+
+def test_an_unstable_step_asked_for_is_refused_naming_the_remedy(run_cli, tmp_path):
+    """tau = 0.1 ms at dt = 1 ms with --substeps 1: the spool's RK4 would grow 291x per step; refused
+    before any work, naming the sub-steps or dt that are stable (which then run)."""
+    (tmp_path / "fast.toml").write_text("[valve]\ntau = 1e-4\n")
+    argv = ["simulate", "--input", "sine", "--params", "fast.toml", "--duration", "1", "--out", "run.csv"]
+    rc, out, err = run_cli(argv + ["--substeps", "1"], cwd=tmp_path)
+    _no_traceback(out, err)
+    assert rc == 2 and err.count("\n") == 1 and "valve.tau" in err and "use substeps >= " in err, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fast.toml"]
+    remedy = int(re.search(r"use substeps >= (\d+)", err).group(1))
+    rc, out, err = run_cli(argv + ["--substeps", str(remedy)], cwd=tmp_path)
+    assert rc == 0 and "sub-step" in out, err
 
 
 # -- Ctrl-C -----------------------------------------------------------------------------------

@@ -9,6 +9,7 @@ and written atomically, so a failed command leaves no output file behind.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from ..params import ParameterError
@@ -46,8 +47,12 @@ def main(argv: list[str] | None = None) -> int:
     except (ParameterError, ValueError, TypeError) as exc:
         print(f"pneucas: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader went away (pneucas verify smc | head): stop quietly, as a shell tool does
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except OSError as exc:
-        print(f"pneucas: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"pneucas: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except SimulationError as exc:
         print(f"pneucas: simulation failed: {exc}", file=sys.stderr)
