@@ -156,3 +156,27 @@ def test_carry_bad_input(argv, needle, run_main, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     rc, out, err = run_main(argv + ["--out", "g.toml"])
     assert rc == 2 and needle in _one_line(err) and not (tmp_path / "g.toml").exists()
+
+
+def test_the_plot_title_names_the_rig_and_fits_the_figure(run_main, tmp_path, monkeypatch):
+    """Issue 21 item 9e: the title was clipped at both edges and did not name the sensors; the
+    a_hat line says it is the law's estimate (it may swing where a_p does not)."""
+    import pneucas.plotting as plotting
+
+    titles, labels = [], []
+    real = plotting.plot_panels
+
+    def spy(res, panels, title="", **kw):
+        titles.append(title)
+        labels.extend(label for _, lines in panels for _, label, _ in lines)
+        return real(res, panels, title, **kw)
+
+    monkeypatch.setattr(plotting, "plot_panels", spy)
+    rc, out, err = run_main(["simulate", "--controller", "dabsmc", "--compensation", "adaptive", "--trajectory", "ramp",
+                             "--sensors", "fast_rig", "--duration", "0.2", "--out", tmp_path / "r.csv",
+                             "--plot", tmp_path / "r.png"])
+    assert rc == 0, err
+    (title,) = titles
+    assert "sensors fast rig" in title.replace("\n", " ") and max(map(len, title.splitlines())) <= 90
+    assert any(label.startswith("a_hat (law's estimate") for label in labels)
+    assert (tmp_path / "r.png").read_bytes()[:4] == b"\x89PNG"
