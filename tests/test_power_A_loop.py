@@ -218,3 +218,16 @@ def test_the_acceleration_observer_replaces_the_accelerometer_by_the_model():
     u_ideal = float(ideal.step([], [x_p, v, a_model, P1, P2], ref, g.vector(), p.vector())[0])
     u_zero = float(ideal.step([], [x_p, v, 0.0, P1, P2], ref, g.vector(), p.vector())[0])
     assert u_obs == pytest.approx(u_ideal, rel=1e-12) and 0.5 < abs(u_obs) < p.u_max and abs(u_zero - u_obs) > 0.1
+
+
+def test_a_closed_loop_is_immutable_and_hashed_by_identity():
+    """Caches key on the ClosedLoop object itself (one per configuration and rig): it must be
+    hashable although its ``config`` holds a dict, equal only to itself, and frozen."""
+    import dataclasses
+
+    cl = build_closed_loop("smc", "ramp", options=SMC.options)
+    other = build_closed_loop("smc", "ramp", options=SMC.options, dt=2e-3)
+    assert hash(cl) == object.__hash__(cl) and {cl: 1, other: 2}[cl] == 1
+    assert cl == cl and cl != other
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cl.dt = 2e-3

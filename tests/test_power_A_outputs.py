@@ -132,3 +132,15 @@ def test_a_writer_that_removed_its_temporary_file_still_reports_its_own_error(tm
     with pytest.raises(OSError, match=r"Input/output error: '.*run\.csv'$"):
         outs.stage(outs.file("--out", tmp_path / "run.csv"), writer)
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("owner", ["ex port", "\u00e9xport", "", 3])
+def test_a_marker_with_an_owner_that_is_not_an_ascii_identifier_counts_as_foreign(tmp_path, owner):
+    """A damaged marker (owner not an ASCII identifier) is no marker: the folder is refused as not
+    written by pneucas, naming the marker file itself, and never as "the output of pneucas <owner>"."""
+    out = _folder_by(tmp_path / "out", "export")
+    marker = json.loads((out / MARKER).read_text(encoding="utf-8"))
+    (out / MARKER).write_text(json.dumps(marker | {"owner": owner}), encoding="utf-8")
+    with pytest.raises(OutputError, match=f"^--out: folder '.*out' is not empty and was not written by pneucas export "
+                                          f"\\(it holds '{MARKER}'\\); choose a new or empty folder$"):
+        Outputs().folder("--out", out, "export")
