@@ -22,7 +22,7 @@ from drawn_figures import figures_drawn
 from pneucas.identify import DataError, Options, design, identify, load_experiment
 from pneucas.identify.data import Experiment, estimate_noise
 from pneucas.identify.experiments import measure
-from pneucas.identify.fit import _bounds, _Progress
+from pneucas.identify.fit import _analyse, _bounds, _Progress
 from pneucas.identify.model import held_step, simulate_held, trajectory
 from pneucas.identify.report import _figure, _friction_figure, steady_friction
 from pneucas.params import Params
@@ -175,6 +175,23 @@ def test_log_bounds_are_a_factor_100_and_the_files_rules():
     np.testing.assert_array_equal(hi, [L, math.log(1.0 / 0.5), math.log(0.999 / 0.3), math.log(P.r / 1.2)])
     lo, hi = _bounds(("C_d",), P.replace(C_d=0.005))  # C_d <= 1 is beyond a factor 100: the factor binds
     assert (lo[0], hi[0]) == (-L, L)
+
+
+def test_residual_variance_counts_only_directions_above_1e12_of_the_largest():
+    """s_r^2 = |r|^2/(N - n), n the directions of the column-normalized Jacobian whose singular value
+    exceeds 1e-12 of the largest.  Here every column is close to e0 (largest 2, next 1e-4), and
+    the initial-state block has one direction at 7e-14: above 1e-12 of the *second* value, below
+    1e-12 of the first, so n = 3 of 4 and, with N = 8 residuals 1..8, s_r = sqrt(204/5)."""
+    J = np.zeros((8, 4))
+    J[0, :] = 1.0
+    J[3, 0] = 1e-5  # the fitted parameter: e0 + 1e-5 e3 (identifiable: 1e-5 off the x0 block)
+    J[1, 2:] = 1e-4  # x0 columns e0, e0 + 1e-4 e1 and that + 1e-13 e2
+    J[2, 3] = 1e-13
+    sa = np.linalg.svd(J / np.linalg.norm(J, axis=0), compute_uv=False)
+    assert sa[2] > 1e-12 * sa[0] > sa[3] > 1e-12 * sa[1]  # the premise
+    r = np.arange(1.0, 9.0)
+    cond, cov, s_r = _analyse(r, J, ("F_C",), 1, "here")
+    assert s_r == pytest.approx(math.sqrt(204.0 / 5.0), rel=1e-12) and cond == 1.0 and cov.shape == (1, 1)
 
 
 @pytest.fixture(scope="module")
