@@ -31,6 +31,7 @@ from pneucas.tuning.compiled import cost_of
 from pneucas._ipopt import SigintFlag
 from pneucas.tuning.engine import TuningResult, _Progress, build_problem, minimize
 from pneucas.tuning.report import TERMS, before_after_figure, held_out, metrics, parameter_draws, verdicts, write_report
+from pneucas.tuning.smooth import parametric_smooth
 from pneucas.tuning.spec import FRICTION_FIELDS, SpecError, TuningSpec, load_spec
 
 P = Params.canonical()
@@ -350,3 +351,21 @@ def test_sigint_flag_in_the_main_thread_only():
     worker.start()
     worker.join()
     assert seen == [(True, False)]
+
+
+# -- smooth: the quantizer ------------------------------------------------------------------------
+
+def test_floor_becomes_its_staircase_mean_line():
+    """floor(x) -> x - 1/2 (the mean of floor over every unit interval: the integral of floor(x) -
+    (x - 1/2) over [k, k + 1) is 0), so the quantizer q floor(x/q + 1/2) becomes the identity."""
+    x = ca.SX.sym("x")
+    g, ids = parametric_smooth(ca.Function("f", [x], [ca.floor(x)]), {})
+    assert ids == []
+    grid = np.linspace(-3.0, 3.0, 60001)[:-1]  # 10^4 points per unit interval
+    assert np.mean(np.floor(grid) - (grid - 0.5)) == pytest.approx(0.0, abs=1e-4)  # the mean line, by hand
+    for v in (-2.75, -0.5, 0.0, 0.3, 4.0):
+        assert float(g(v, ca.DM(0, 1))) == v - 0.5
+    q = 1e-6
+    quant, _ = parametric_smooth(ca.Function("quantizer", [x], [q * ca.floor(x / q + 0.5)]), {})
+    for v in (0.0, 3.3e-6, -7.71e-6):
+        assert float(quant(v, ca.DM(0, 1))) == pytest.approx(v, rel=1e-9, abs=1e-18)
