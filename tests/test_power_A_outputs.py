@@ -144,3 +144,19 @@ def test_a_marker_with_an_owner_that_is_not_an_ascii_identifier_counts_as_foreig
     with pytest.raises(OutputError, match=f"^--out: folder '.*out' is not empty and was not written by pneucas export "
                                           f"\\(it holds '{MARKER}'\\); choose a new or empty folder$"):
         Outputs().folder("--out", out, "export")
+
+
+def test_make_folder_creates_every_missing_level_and_discard_removes_them_again(tmp_path):
+    """``--report a/b/r.txt``: staging creates ``a`` and ``a/b``; a failure removes both (and only
+    what was created: ``tmp_path`` stays); after a commit the file is in place."""
+    outs = Outputs()
+    report = outs.file("--report", tmp_path / "a" / "b" / "r.txt", make_folder=True)
+    outs.stage(report, lambda p: p.write_text("ok"))
+    assert (tmp_path / "a" / "b").is_dir() and not report.exists()
+    outs.discard()
+    assert list(tmp_path.iterdir()) == []
+    outs = Outputs()
+    report = outs.file("--report", tmp_path / "a" / "b" / "r.txt", make_folder=True)
+    outs.stage(report, lambda p: p.write_text("ok"))
+    outs.commit()
+    assert report.read_text() == "ok"
