@@ -129,6 +129,34 @@ def test_steps_design_sample_by_sample():
     np.testing.assert_allclose(d.t, np.arange(len(u) + 1) * 1e-3, rtol=0, atol=1e-15)
 
 
+def test_breakaway_design_sample_by_sample():
+    """The canonical ``breakaway`` design by hand: for d in 0.01, 0.02, 0.03 V beyond the 0.55 V
+    deadband, +(0.55 + d) for 1.2 s, 0 for 0.4 s, -(0.55 + d) for 1.2 s, 0 for 0.4 s; the closing 0."""
+    u = []
+    for d in (0.01, 0.02, 0.03):
+        u += [0.55 + d] * 1200 + [0.0] * 400 + [-(0.55 + d)] * 1200 + [0.0] * 400
+    np.testing.assert_array_equal(design("breakaway").u, np.array(u + [0.0]))
+
+
+def test_plateaus_start_at_their_rounded_times_for_any_sample_period():
+    """Stretched to 1 s at dt = 3 ms (off the 1 ms grid of the durations), the steps design changes
+    level exactly at round(t_j/dt), t_j the cumulated stretched durations, and lasts round(1/dt)."""
+    short = [0.06, 0.06, 0.3, 0.06, 0.06, 0.3] * 4
+    edges = np.round(np.cumsum([0.0] + short) * (1.0 / sum(short)) / 3e-3).astype(int)
+    d = design("steps", dt=3e-3, duration=1.0)
+    assert d.u.size - 1 == edges[-1] == 333
+    changes = np.flatnonzero(np.diff(d.u[:-1])) + 1
+    np.testing.assert_array_equal(changes, edges[1:-1])
+
+
+def test_measure_without_an_encoder_gives_the_simulated_position():
+    d = design("breakaway", duration=0.3)
+    e = measure(d, P, resolution=0.0, pressure_noise=0.0)
+    X = simulate_held(P, d.u, 1e-3)
+    np.testing.assert_array_equal(e.y["x_p"], X[:, 4])
+    np.testing.assert_array_equal(e.y["P1"], X[:, 1])
+
+
 # -- the fit: the callback's stopping rule and two experiments --------------------------------------
 
 def _arg(f, x, g, nx, ng):
@@ -261,6 +289,7 @@ def test_fit_figure_plots_mm_kpa_and_residuals_over_their_rms(tmp_path):
         assert line.get_label() == f"{c} ({np.std(r) * scale:.3g} {unit} RMS)"
     assert [t.get_text() for t in ax_r.get_legend().get_texts()] == [r_x.get_label(), r_p.get_label()]
     assert ax_x.get_legend() is not None
+    assert [ax.get_xlabel() for ax in fig.axes] == ["", "", "", "t (s)"]
     # a channel the fit reproduces exactly has no RMS to divide by: its residual is drawn as is
     exact = Experiment("e.csv", t, 0 * t, {"x_p": y["x_p"], "P1": X_fit[:, 1].copy()}, 1e-3)
     (fig,) = figures_drawn(_figure, exact, X_fit, X_fit, tmp_path / "g.png")

@@ -29,7 +29,7 @@ from pneucas.params import Params
 from pneucas.simulate import simulate_closed_loop
 from pneucas.tuning.compiled import cost_of
 from pneucas._ipopt import SigintFlag
-from pneucas.tuning.engine import TuningResult, _Progress, build_problem, minimize
+from pneucas.tuning.engine import TuningError, TuningResult, _Progress, _simplex, build_problem, minimize
 from pneucas.tuning.report import TERMS, before_after_figure, held_out, metrics, parameter_draws, verdicts, write_report
 from pneucas.tuning.smooth import parametric_smooth
 from pneucas.tuning.spec import FRICTION_FIELDS, SpecError, TuningSpec, load_spec
@@ -369,3 +369,16 @@ def test_floor_becomes_its_staircase_mean_line():
     quant, _ = parametric_smooth(ca.Function("quantizer", [x], [q * ca.floor(x / q + 0.5)]), {})
     for v in (0.0, 3.3e-6, -7.71e-6):
         assert float(quant(v, ca.DM(0, 1))) == pytest.approx(v, rel=1e-9, abs=1e-18)
+
+
+def test_nelder_mead_start_simplex_moves_each_gain_inwards():
+    """x and x with each log-gain moved up by step, or down where up would leave the bounds."""
+    pts = _simplex(np.array([0.0, 1.0]), np.array([-1.0, -1.0]), np.array([1.0, 1.02]), 0.05)
+    np.testing.assert_array_equal(pts, [[0.0, 1.0], [0.05, 1.0], [0.0, 0.95]])
+
+
+def test_a_start_cost_of_zero_is_refused():
+    th = ca.MX.sym("th")
+    J = ca.Function("J", [th], [0 * th])
+    with pytest.raises(TuningError, match=r"^the start cost is 0\.0: the start gains do not give a usable run$"):
+        minimize(J, np.array([0.5]), np.array([-3.0]), np.array([3.0]))
