@@ -381,6 +381,18 @@ def test_markdown_headings_say_which_runs_the_figures_show():
     assert not any(line.startswith("## Open-loop") or line.startswith("## Pressure observer") for line in L)
 
 
+def test_markdown_lists_an_alpha_override_as_a_gain_set_of_its_own():
+    """The observer-alpha run (alpha = 1) uses the stage-3 gains with another alpha: the gain-set
+    list names both, the override with its alpha; the same set on another run is listed once."""
+    runs = ("dabsmc/ramp/comp", "dabsmc-obs/ramp/comp", "dabsmc-obs-a1/ramp/comp")
+    jobs = [Job(RUNS[r], "thesis", "ideal", gain_set(RUNS[r], "thesis")[0]) for r in runs]
+    records = {j.key: {"status": "ok", "metrics": {}} for j in jobs}
+    rows = tables.summary_rows(jobs, records, 4.0)
+    L = tables.markdown(rows, jobs, records, Params.canonical(), [], {}, 4.0, {})
+    sets = [line for line in L if line.startswith("- **thesis** dabsmc stage 3: ")]
+    assert len(sets) == 2 and sum("; observer alpha = 1 (" in line for line in sets) == 1, sets
+
+
 def _open_record(P_min, P_max, v_end):
     f = {"P_min_kPa": P_min, "P_max_kPa": P_max, "x_p_min_mm": -1.0, "x_p_max_mm": 2.0, "v_p_max": 0.25,
          "F_f_max": 30.0, "deadband_intervals": 3, "v_p_end_deadband": v_end, "F_f_end_deadband": 12.5,
@@ -484,3 +496,42 @@ def test_derived_thesis_stages_equal_the_shipped_stage_files(tmp_path, monkeypat
         assert [g.values[k] for k in ("Gamma1", "Gamma2", "Gamma3", "eta")] == [0.0] * 4
         assert g.label.startswith(f"thesis Table 6.3, stage {s} (")
     assert gain_set(runs[1], "hand") == (None, "dabsmc_hand_stage1.toml not shipped")  # hand sets are not derived
+
+
+def test_plateaus_are_where_the_ramp_holds_still():
+    """``PLATEAUS`` against the reference itself (6.6, corrected): x_d is the level and x_d' is 0
+    from each plateau's start to its end, and moving 50 ms before its start."""
+    from pneucas.references import reference
+    from pneucas.reproduce.metrics import PLATEAUS
+
+    ramp = reference("ramp")
+    for start, end, level in PLATEAUS:
+        x_d, xd1 = ramp(np.linspace(start, end, 33))[:2]
+        np.testing.assert_allclose(x_d, level, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(xd1, 0.0, rtol=0, atol=1e-9)
+        before = ramp(start - 0.05)
+        assert abs(before[0, 0] - level) > 1e-9 and abs(before[1, 0]) > 1e-7, start  # m, m/s: still moving
+
+
+def test_flow_monotone_names_the_grid_in_kpa_for_another_atmosphere():
+    """The grid's ends in kPa rounded to whole kPa: 0.5 P_atm = 50.4995 kPa prints 50 (a divisor
+    of 999 would print 51)."""
+    P = Params.canonical().replace(P_atm=100999.0)
+    assert f"(P from 50 to {1.2 * P.P_s / 1e3:.0f} kPa)" in flow_monotone(P)
+
+
+def test_reproduce_sums_the_timings_of_its_jobs(tmp_path):
+    """The last progress line sums the jobs' times: a static item has no simulation, so 0.0 s
+    simulation, and its drawing time at most the wall time."""
+    import re
+
+    from pneucas.reproduce import reproduce
+
+    lines = []
+    reproduce(tmp_path, progress=lines.append, only=["flowmap"], gain_sets=("thesis",), sensors=("ideal",), jobs=1)
+    m = re.fullmatch(r"done in (\d+\.\d) s \(summed over workers: simulation incl\. builds (-?\d+\.\d) s, figures "
+                     r"(-?\d+\.\d) s\)", lines[-1])
+    assert m, lines[-1]
+    wall, sim, fig = map(float, m.groups())
+    assert sim == 0.0 and 0.0 <= fig <= wall + 0.05
+    assert lines[-3].startswith("[1/1] flowmap: drawn (0.0 s sim, 1 fig, ")
