@@ -11,6 +11,7 @@ generator, the documented formula), not read back from the code under test.
 from __future__ import annotations
 
 import math
+import time
 import types
 
 import casadi as ca
@@ -19,7 +20,7 @@ import numpy as np
 import pytest
 from drawn_figures import figures_drawn
 
-from pneucas.identify import DataError, Options, design, identify, load_experiment
+from pneucas.identify import DataError, IdentifyError, Options, design, identify, load_experiment
 from pneucas.identify.data import Experiment, estimate_noise
 from pneucas.identify.experiments import measure
 from pneucas.identify.fit import _analyse, _bounds, _Progress
@@ -229,13 +230,16 @@ def two_experiments():
     exps = [measure(design("steps", duration=0.5), truth, seed=11, name="a"),
             measure(design("steps", duration=0.5), truth.replace(x_p0=0.04), seed=12, pressure_noise=600.0,
                     name="b")]
-    return truth, exps, identify(exps, ["F_C"], P)
+    t0 = time.perf_counter()
+    res = identify(exps, ["F_C"], P)
+    return truth, exps, res, time.perf_counter() - t0
 
 
 def test_a_fit_of_two_experiments_starts_each_at_its_own_data(two_experiments):
     """Each experiment gets its own first node: the fitted trajectories start at and follow their
     own record (within a few noise levels), and each has its own noise estimate."""
-    truth, exps, res = two_experiments
+    truth, exps, res, wall = two_experiments
+    assert 0 < res.wall_time <= wall and 0 < res.cpu_time
     assert res.values[0] == pytest.approx(36.0, rel=0.02)
     assert len(res.fits) == 2 and len(res.noise) == 2
     assert res.noise[1]["P1"] == pytest.approx(2 * res.noise[0]["P1"], rel=0.2)  # 600 Pa vs 300 Pa
@@ -250,7 +254,7 @@ def test_a_fit_of_two_experiments_starts_each_at_its_own_data(two_experiments):
 
 def test_intervals_are_symmetric_in_log_form(two_experiments):
     """``theta exp(+-1.96 sd)``: lower * upper = theta^2 and upper/theta = exp(1.96 rel_sd)."""
-    _, _, res = two_experiments
+    _, _, res, _ = two_experiments
     np.testing.assert_allclose(res.lower * res.upper, res.values ** 2, rtol=1e-12)
     np.testing.assert_allclose(res.upper / res.values, np.exp(1.959963984540054 * res.rel_sd), rtol=1e-12)
     assert 0 < res.rel_sd[0] < 0.02
@@ -309,3 +313,26 @@ def test_friction_map_spans_ten_stribeck_velocities_each_way(tmp_path):
     # a hand value: at v = v_s of the identified set, F_C + (F_S - F_C)/e + sigma2 v_s
     k = int(np.argmin(np.abs(v - 0.05)))
     assert identified.get_ydata()[k] == pytest.approx(20.0 + (38.5 - 20.0) / math.e + 89.86 * 0.05, rel=1e-9)
+
+
+def test_residual_scale_is_the_rms_of_the_weighted_fit_residuals(two_experiments):
+    """s_r^2 = |r|^2/(N - n): r the weighted residuals (y - x)/sigma of the fitted trajectories
+    (x_p, P1, P2 of both records), N their number, n = 1 + 2 x 6 fitted values and first nodes."""
+    _, exps, res, _ = two_experiments
+    index = {"x_p": 4, "P1": 1, "P2": 2}
+    r = np.concatenate([(e.y[c] - X_fit[:, index[c]]) / sg[c] for e, (_, X_fit), sg in zip(exps, res.fits, res.noise)
+                        for c in ("x_p", "P1", "P2")])
+    assert res.residual_scale == pytest.approx(math.sqrt(r @ r / (r.size - 13)), rel=2e-3)
+
+
+def test_an_undetermined_parameter_is_named_with_the_right_reason():
+    """A parameter column equal to an initial-state column (norm 0.5, far above the 1e-6 floor):
+    its effect equals a change of initial state; a zero column: the residuals do not depend on it."""
+    J = np.zeros((6, 3))
+    J[:3, 0] = J[:3, 1] = [0.3, 0.4, 0.0]
+    J[3:, 2] = [1.0, 2.0, 3.0]
+    with pytest.raises(IdentifyError, match=r"cannot determine F_C \(its effect equals a change of initial state;"):
+        _analyse(np.ones(6), J, ("F_C",), 1, "here")
+    J[:, 0] = 0.0
+    with pytest.raises(IdentifyError, match=r"cannot determine F_C \(the residuals do not depend on it;"):
+        _analyse(np.ones(6), J, ("F_C",), 1, "here")

@@ -313,6 +313,7 @@ def test_only_dabsmc_gets_the_normalized_sylvester_constraint(tmp_path):
     (tmp_path / "d.toml").write_text(DABSMC, encoding="utf-8")
     spec = load_spec(tmp_path / "d.toml")
     problem = build_problem(spec, "vm")
+    assert not problem.compiled and problem.compile_time == 0.0 and problem.generate_time > 0  # the VM: nothing compiled
     theta = problem.theta0 + np.array([0.3, -0.2])
     g = dict(spec.base.values, k1=float(np.exp(theta[0])), Gamma1=float(np.exp(theta[1])))
     _, m = sylvester("derived")(g["k1"], g["k2"], g["k3"], g["Gamma1"], g["Gamma2"], P.A2, P.M)
