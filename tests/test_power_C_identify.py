@@ -22,7 +22,7 @@ from drawn_figures import figures_drawn
 
 from pneucas.identify import DataError, IdentifyError, Options, design, identify, load_experiment
 from pneucas.identify.data import Experiment, estimate_noise
-from pneucas.identify.experiments import measure
+from pneucas.identify.experiments import measure, scales
 from pneucas.identify.fit import _analyse, _bounds, _Progress
 from pneucas.identify.model import held_step, simulate_held, trajectory
 from pneucas.identify.report import _figure, _friction_figure, steady_friction
@@ -62,6 +62,15 @@ def test_t_uniform_within_one_part_per_million_of_the_step(tmp_path, jitter, ref
     else:
         e = load_experiment(path, P.L)
         assert e.dt == (t[-1] - t[0]) / 39 and e.steps == 39
+
+
+def test_a_cell_that_is_not_a_number_names_its_row(tmp_path):
+    path = _csv(tmp_path / "d.csv", np.arange(20) * 1e-3, np.zeros(20))
+    lines = path.read_text().splitlines()
+    lines[7] = lines[7].split(",")[0] + ",abc," + lines[7].split(",")[2]  # data row 7: file row 8
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(DataError, match=r"row 8, column u: expected a number, got 'abc'$"):
+        load_experiment(path, P.L)
 
 
 def test_the_stroke_boundary_itself_is_outside(tmp_path):
@@ -117,6 +126,14 @@ def test_measure_is_the_simulation_plus_the_seeded_noise():
     assert np.max(np.abs(e.y["x_p"] - X[:, 4])) <= 0.5e-6 + 1e-18
     np.testing.assert_allclose(e.y["x_p"] / 1e-6, np.round(e.y["x_p"] / 1e-6), rtol=0, atol=1e-6)
     assert e.dt == d.t[1] - d.t[0] and e.name == "breakaway"
+
+
+def test_breakaway_scale_follows_the_dead_volume_and_half_stroke():
+    """Only L changed: the valve's flow per opening and F_S cancel, the ratio is that of the chamber
+    volumes at mid-stroke, (V01 + A1 L/2) / (V01 + A1 L0/2)."""
+    long = P.replace(L=0.3)
+    expected = (P.V01 + P.A1 * 0.15) / (P.V01 + P.A1 * P.L / 2)
+    assert scales(long)["breakaway"] == pytest.approx(expected, rel=1e-14)
 
 
 def test_steps_design_sample_by_sample():

@@ -29,7 +29,7 @@ from pneucas.params import Params
 from pneucas.simulate import simulate_closed_loop
 from pneucas.tuning.compiled import cost_of
 from pneucas._ipopt import SigintFlag
-from pneucas.tuning.engine import TuningError, TuningResult, _Progress, _simplex, build_problem, minimize
+from pneucas.tuning.engine import TuningError, TuningResult, _non_finite_gradient, _Progress, _simplex, build_problem, minimize
 from pneucas.tuning.report import TERMS, before_after_figure, held_out, metrics, parameter_draws, verdicts, write_report
 from pneucas.tuning.smooth import parametric_smooth
 from pneucas.tuning.spec import FRICTION_FIELDS, SpecError, TuningSpec, load_spec
@@ -383,3 +383,29 @@ def test_a_start_cost_of_zero_is_refused():
     J = ca.Function("J", [th], [0 * th])
     with pytest.raises(TuningError, match=r"^the start cost is 0\.0: the start gains do not give a usable run$"):
         minimize(J, np.array([0.5]), np.array([-3.0]), np.array([3.0]))
+
+
+def test_references_are_checked_against_the_plant_not_the_model(tmp_path):
+    """The small cylinder (200 mm stroke) as the plant, the thesis's file as the controller's model:
+    the thesis ramp's 0.1 m plateau is the plant's end stop, refused although the model's stroke
+    would hold it."""
+    small = Path(__file__).with_name("data") / "small_cylinder.toml"
+    (tmp_path / "small.toml").write_text(small.read_text(encoding="utf-8"), encoding="utf-8")
+    canonical = Path(__file__).parents[1] / "pneucas" / "data" / "canonical.toml"
+    (tmp_path / "thesis.toml").write_text(canonical.read_text(encoding="utf-8"), encoding="utf-8")
+    path = _spec(tmp_path)
+    path.write_text('plant = "small.toml"\ncontroller_model = "thesis.toml"\n' + path.read_text(), encoding="utf-8")
+    with pytest.raises(SpecError, match=r"references\[0\]: .*\(scenario 'nominal'\)$"):
+        load_spec(path)
+
+
+def test_an_unknown_solver_key_names_the_first_in_order(tmp_path):
+    with pytest.raises(SpecError, match=r"solver\.aa: unknown key"):
+        load_spec(_spec(tmp_path, extra="[solver]\nzz = 1\naa = 2\n"))
+
+
+def test_non_finite_gradient_entries_are_counted():
+    th = ca.MX.sym("theta", 3)
+    J = ca.Function("J", [th], [ca.sqrt(th[0]) + th[1] ** 2 + ca.sqrt(th[2])], ["theta"], ["J"])
+    assert _non_finite_gradient(J, np.array([0.0, 1.0, 0.0])) == 2  # d sqrt/dx at 0: inf, twice
+    assert _non_finite_gradient(J, np.array([1.0, 1.0, 4.0])) == 0
