@@ -191,22 +191,21 @@ def _diverging(folder: Path, sigma0: str = "") -> Path:
 
 
 def test_a_result_that_diverges_is_refused_naming_the_run(tmp_path):
-    """At sigma0 = 1e5 N/m the smoothed loop is not finite at the start (IPOPT cannot run: said,
-    not an IPOPT failure), the result is the start, and the start diverges: refused."""
+    """At sigma0 = 1e5 N/m with the thesis's DAB-SMC gains every point the tuner reaches diverges
+    (F_hat runs away): refused, naming the reference, the scenario and what happened; with
+    --best-so-far written as NOT tuned.  (Before the stiff-seal step the smoothed loop was not even
+    finite at this start; it is now, so IPOPT runs: the verdict is the same.)"""
     spec = load_spec(_diverging(tmp_path))
     assert spec.inputs == (tmp_path / "small.toml", tmp_path / "ramp_half.toml")
     assert spec.bounds["k1"] == (0.1 * spec.base.values["k1"], 10.0 * spec.base.values["k1"])
-    lines = []
     with pytest.raises(engine.TuningError) as info:
-        engine.tune(spec, lines.append, backend="vm")
+        engine.tune(spec, backend="vm")
     message = str(info.value)
     assert "\n" not in message and "on reference ramp_half, scenario 'nominal', it diverges: " in message, message
     assert "DIVERGED (|F_f_hat| exceeds the cylinder's largest force" in message and "no gains written" in message
-    assert any(engine.NO_SMOOTHED in ln and "IPOPT cannot run at this width" in ln for ln in lines), lines
     res = engine.tune(spec, backend="vm", best_so_far=True)
     assert not res.success and res.gains.label.startswith(f"pneucas tune {spec.source} (best so far, NOT tuned: on "
                                                           "reference ramp_half")
-    assert res.gains.values == pytest.approx(spec.base.values, rel=1e-14)  # nothing was tried: the start (exp(log g))
     ((ref, name, check),) = res.checks
     assert (ref, name) == ("ramp_half", "nominal") and check.diverged and not check.ok
 
