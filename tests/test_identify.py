@@ -410,3 +410,18 @@ def test_a_stiff_seals_record_is_simulated_with_its_stable_step(tmp_path):
     r, J = _sensitivity([e], sig, ("F_C", "F_S", "sigma2"), small, Options().friction, Options().segment, scale)(
         np.zeros(3), _initial_nodes(e, small, Options().friction)[0] / scale)
     assert np.all(np.isfinite(np.asarray(r))) and np.all(np.isfinite(np.asarray(J)))
+
+
+def test_a_fit_ending_a_hair_below_f_s_ge_f_c_is_set_onto_it():
+    """IPOPT meets F_S >= F_C only to its tolerance: a finished fit a hair below it (bench_identify's
+    quick run ended at F_S < F_C by ~1e-9 relative and the parameter file refused it) is put onto
+    the constraint; a real violation is left for Params to refuse."""
+    from pneucas.identify.fit import _respecting_f_s
+
+    tol = 1e-6
+    near = _respecting_f_s({"F_C": 40.0, "F_S": 40.0 * (1 - 3e-6)}, P, tol)
+    assert near == {"F_C": 40.0, "F_S": 40.0}
+    only_c = _respecting_f_s({"F_C": P.F_S * (1 + 1e-7)}, P, tol)  # F_S not fitted: F_C comes down onto it
+    assert only_c == {"F_C": P.F_S}
+    far = {"F_C": 40.0, "F_S": 39.0}
+    assert _respecting_f_s(far, P, tol) == far

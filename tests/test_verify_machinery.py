@@ -34,7 +34,7 @@ import casadi as ca
 import mpmath
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, configuration, given, settings
+from hypothesis import HealthCheck, configuration, example, given, settings
 from hypothesis import strategies as st
 
 from pneucas.gains import Gains, shipped
@@ -439,6 +439,7 @@ def test_expressions_the_oracle_separates_are_not_identities(a, b, u, v):
 @HYP
 @given(a=TREES, b=TREES, bx=boxes.filter(lambda b: abs(b[0]) < 10 and abs(b[1]) < 10),
        by=boxes.filter(lambda b: abs(b[0]) < 10 and abs(b[1]) < 10))
+@example(a="x", b=("fabs", "x"), bx=(0.0, 0.0), by=(0.0, 0.0))  # |x| undecided on the point box 0: the sign atom
 def test_an_identity_on_a_box_vanishes_on_the_box(a, b, bx, by):
     """Soundness of the identity on a box (``OnBox``: operations decided by the enclosure take
     their decided form): where it says zero, the oracle finds ``a - b = 0`` at the box's points."""

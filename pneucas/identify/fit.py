@@ -316,6 +316,17 @@ def _analyse(r, J, names, n_fit, where: str):
     return cond, s2 * cov[:n_fit, :n_fit], math.sqrt(s2)
 
 
+def _respecting_f_s(values: dict, start: Params, tol: float) -> dict:
+    """``values`` with ``F_S >= F_C`` exact: IPOPT meets the constraint ``(F_S - F_C)/F_C >= 0`` only
+    to its tolerance, so an active constraint may end a hair below it (and the parameter file would
+    refuse the finished fit); a violation within ``10 tol`` relative is set onto the constraint
+    (``F_S = F_C``), a larger one is left for :class:`~pneucas.params.Params` to refuse."""
+    f_s, f_c = values.get("F_S", start.F_S), values.get("F_C", start.F_C)
+    if f_s < f_c and (f_c - f_s) <= 10 * tol * start.F_C:
+        values = values | ({"F_S": f_c} if "F_S" in values else {"F_C": f_s})
+    return values
+
+
 def identify(experiments: list[Experiment], fit, start: Params | None = None, options: Options | None = None,
              progress=None) -> IdentResult:
     """Fit the parameters ``fit`` to ``experiments`` (see the module docstring).
@@ -444,7 +455,7 @@ def identify(experiments: list[Experiment], fit, start: Params | None = None, op
     sd = np.sqrt(np.diag(cov))
     values = theta0 * np.exp(s_hat)
     corr = cov / np.outer(sd, sd)
-    fitted = start.replace(**dict(zip(names, map(float, values))))
+    fitted = start.replace(**_respecting_f_s(dict(zip(names, map(float, values))), start, options.tol))
     fits = tuple((simulate_held(start, e.u, e.dt, options.friction, x0 * scale),
                   simulate_held(fitted, e.u, e.dt, options.friction, x0 * scale))
                  for e, x0 in zip(experiments, x0_hat))

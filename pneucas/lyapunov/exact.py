@@ -92,7 +92,7 @@ class Exact:
         if name in ("pow", "constpow") and a[1].denominator == 1 and abs(a[1]) <= 64:
             return x ** int(a[1])
         if name == "fabs":
-            return x * self.apply(ca.OP_SIGN, x)
+            return x * Exact.apply(self, ca.OP_SIGN, x)  # the atom sign(x), also when OnBox falls back here
         if name == "lt":
             return self._bool(a[1] - x)
         if name == "le":
