@@ -31,6 +31,8 @@ def _write(tmp_path, name, text):
 BAD = [  # (id, files {name: text}, argv (OUT = the output), substring of the message)
     ("trajectory-misspelt", {}, ["simulate", "--controller", "smc", "--trajectory", "rmap"], "did you mean ramp?"),
     ("input-misspelt", {}, ["simulate", "--input", "sin"], "did you mean sine"),
+    ("sensors-misspelt", {}, ["simulate", "--controller", "smc", "--trajectory", "ramp", "--sensors", "fastrig"],
+     "did you mean fast_rig?"),  # issue 21 item 9d
     ("trajectory-missing-file", {}, ["simulate", "--controller", "smc", "--trajectory", "none.toml"],
      "none.toml: cannot read"),
     ("trajectory-bad-kind", {"r.toml": 'kind = "square"\namplitude = 0.01\n'},
