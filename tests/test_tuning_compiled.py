@@ -361,7 +361,7 @@ polish_step = 0.3
 """
 
 
-@pytest.mark.parametrize("polish", [0, 12])
+@pytest.mark.parametrize("polish", [0, pytest.param(12, marks=pytest.mark.slow)])  # 12: 17 s, -m slow
 def test_a_start_whose_gradient_overflows_stops_ipopt_at_once_and_says_so(tmp_path, polish):
     """The hand set with the smoothed deadband inverse chatters on the decreasing sine with 40 %
     less friction: over 14 s the smoothed cost is finite but its reverse-mode gradient is not
