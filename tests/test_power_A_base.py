@@ -13,7 +13,6 @@ import re
 from pathlib import Path
 
 import casadi as ca
-import numpy as np
 import pytest
 
 from pneucas.controllers.base import Measurement, check_design_valve, control_gain, pneumatic_terms

@@ -41,7 +41,7 @@ from pneucas.gains import Gains, shipped
 from pneucas.lyapunov.bnb import prove_le
 from pneucas.lyapunov.check import Setting, Verdict
 from pneucas.lyapunov.exact import identities, is_identity
-from pneucas.lyapunov.interval import Interval, evaluate
+from pneucas.lyapunov.interval import evaluate
 from pneucas.lyapunov.tape import OPS, Tape
 from pneucas.params import Params
 from pneucas.verify import _q_claims, _stability, verify
